@@ -1,0 +1,81 @@
+"""Simulation sub-commands: ``bsi-mj scene`` (write a composed MJCF) and ``bsi-mj run``."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from bsi_mj.errors import UsageError
+
+
+def _positive_int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from exc
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``scene`` and ``run`` to the top-level parser."""
+    from bsi_mj.maps import MAP_NAMES
+    from bsi_mj.mission import USERS
+    from bsi_mj.plants import PLANTS
+    from bsi_mj.render import CAMERAS
+
+    scene = sub.add_parser("scene", help="write a composed scene (map + N robots) as one MJCF file")
+    scene.add_argument("--map", default="campus", help=f"{' | '.join(MAP_NAMES)} or a map .xml file")
+    scene.add_argument("--robots", type=_positive_int, default=128, help="number of robots (1 to 512)")
+    scene.add_argument("--seed", type=int, default=0, help="seed of the start placement jitter")
+    scene.add_argument("--out", type=Path, required=True, help="MJCF file to write")
+    scene.set_defaults(handler=_scene)
+
+    run = sub.add_parser("run", help="run a mission and write summary.json (and video.mp4)")
+    run.add_argument("--map", default="campus", help=f"{' | '.join(MAP_NAMES)} or a map .xml file")
+    run.add_argument("--robots", type=_positive_int, default=128, help="number of robots (1 to 512)")
+    run.add_argument("--user", default="scripted", help=f"who steers: {' | '.join(USERS)}")
+    run.add_argument("--plant", default="wheeled", help=f"{' | '.join(PLANTS)}")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--out", type=Path, required=True, help="run folder")
+    run.add_argument("--video", action="store_true", help="also write video.mp4 (30 fps)")
+    run.add_argument("--camera", default="overview", help=f"{' | '.join(CAMERAS)}")
+    run.add_argument("--max-time", type=float, default=None, metavar="SECONDS",
+                     help="simulated-time limit (default: the map's)")
+    run.add_argument("--control-rate", type=float, default=30.0, metavar="HZ",
+                     help="control rate, like the paper's radio link (default 30)")
+    run.add_argument("--timestep", type=float, default=0.002, metavar="SECONDS",
+                     help="physics step of the wheeled plant (default 0.002)")
+    run.add_argument("--no-safety", action="store_true", help="switch the collision safety layer off")
+    run.add_argument("--force", action="store_true", help="overwrite a run already in --out")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(handler=_run)
+
+
+def _scene(args: argparse.Namespace) -> int:
+    from bsi_mj.scene import build_scene
+
+    scene = build_scene(args.map, args.robots, seed=args.seed)
+    path = scene.write(args.out)
+    print(f"wrote {path}: map '{scene.map.name}', {scene.n_robots} robots, {scene.model.nbody} bodies")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from bsi_mj.runner import RunConfig, run_mission
+
+    for name, value in (("--timestep", args.timestep), ("--control-rate", args.control_rate)):
+        if not value > 0:
+            raise UsageError(f"{name} must be positive (got {value})")
+    config = RunConfig(
+        map=args.map, robots=args.robots, user=args.user, plant=args.plant, seed=args.seed,
+        out=args.out, video=args.video, camera=args.camera, max_time_s=args.max_time,
+        control_rate_hz=args.control_rate, timestep_s=args.timestep, safety=not args.no_safety,
+        force=args.force, progress=not args.quiet,
+    )
+    summary = run_mission(config)
+    keys = ("success", "ended", "completion_time_s", "collisions", "leg_spread_m", "realtime_factor")
+    print(json.dumps({k: summary[k] for k in keys}))
+    if summary["ended"] == "unstable":
+        print(f"bsi-mj: error: {summary['message']}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,1 @@
+"""Swarm control laws shared by the simulator and the hardware loop (numpy and scipy only; never mujoco)."""
