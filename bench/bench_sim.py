@@ -22,6 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import bsi_mj  # noqa: F401  (sets MUJOCO_GL=egl before mujoco is imported)
 import mujoco
 
 from bsi_mj.render import FrameRenderer, draw_overlay
