@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/bsi-mj run --map campus --robots 128 --user scripted --plant wheeled \
+	$(BIN)/bsi-mj run --map campus --robots 128 --user simulated --plant wheeled \
 	  --seed 1 --out runs/demo --video --camera overview --force
 
 test: $(STAMP)

@@ -20,10 +20,11 @@ def build_parser() -> argparse.ArgumentParser:
     """The full parser; each module registers its own sub-commands."""
     parser = _Parser(prog="bsi-mj", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    from bsi_mj import cli_decoding, cli_sim
+    from bsi_mj import cli_decoding, cli_hardware, cli_sim
 
     cli_sim.register(sub)
     cli_decoding.register(sub)
+    cli_hardware.register(sub)
     return parser
 
 

@@ -48,7 +48,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--no-safety", action="store_true", help="switch the collision safety layer off")
     run.add_argument("--force", action="store_true", help="overwrite a run already in --out")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--no-report", action="store_true", help="skip the figures at the end")
+    person = run.add_argument_group("simulated person (--user simulated)")
+    person.add_argument("--reaction-time", type=float, metavar="SECONDS",
+                        help="mean delay from seeing the swarm to an eye command (default 0.7)")
+    person.add_argument("--blink-rate", type=float, metavar="PER_MIN", help="blinks per minute (default 15)")
+    person.add_argument("--unintended-rate", type=float, metavar="PER_MIN",
+                        help="unintended eye movements per minute (default 1)")
+    person.add_argument("--eeg-noise", type=float, metavar="UV", help="background EEG rms per channel (default 5)")
+    person.add_argument("--metric-noise", type=float, metavar="STD",
+                        help="per-sample noise of the performance metrics (default 0.03)")
+    person.add_argument("--eog-method", choices=("robust", "paper"), help="EOG decoder (default robust)")
     run.set_defaults(handler=_run)
+
+    report = sub.add_parser("report", help="draw the figures of a logged run (DIR/fig_*.png)")
+    report.add_argument("run_dir", type=Path, metavar="DIR", help="a run folder (holds trial.h5)")
+    report.set_defaults(handler=_report)
+
+    render = sub.add_parser("render", help="re-render a logged run to video without simulating it again")
+    render.add_argument("run_dir", type=Path, metavar="DIR", help="a run folder (holds trial.h5)")
+    render.add_argument("--camera", default="gopro", help=f"{' | '.join(CAMERAS)}")
+    render.add_argument("--out", type=Path, required=True, help="video file to write (.mp4)")
+    render.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    render.add_argument("--quiet", action="store_true", help="no progress bar")
+    render.set_defaults(handler=_render)
 
 
 def _scene(args: argparse.Namespace) -> int:
@@ -60,22 +83,63 @@ def _scene(args: argparse.Namespace) -> int:
     return 0
 
 
+_PERSON_OPTIONS = {"reaction_time": "reaction_time_s", "blink_rate": "blink_rate_per_min",
+                   "unintended_rate": "unintended_saccade_rate_per_min", "eeg_noise": "eeg_noise_uV",
+                   "metric_noise": "metric_noise", "eog_method": "eog_method"}
+
+
+def _person_params(args: argparse.Namespace):
+    """PersonParams from the person options given (None when none was given)."""
+    given = {field: getattr(args, option) for option, field in _PERSON_OPTIONS.items()
+             if getattr(args, option) is not None}
+    if not given:
+        return None
+    if args.user != "simulated":
+        option = next(o for o, f in _PERSON_OPTIONS.items() if f in given)
+        raise UsageError(f"--{option.replace('_', '-')} applies to --user simulated only")
+    from bsi_mj.person import PersonParams
+
+    try:
+        return PersonParams(**given)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+
+
 def _run(args: argparse.Namespace) -> int:
     from bsi_mj.runner import RunConfig, run_mission
 
     for name, value in (("--timestep", args.timestep), ("--control-rate", args.control_rate)):
         if not value > 0:
             raise UsageError(f"{name} must be positive (got {value})")
+    person = _person_params(args)
     config = RunConfig(
         map=args.map, robots=args.robots, user=args.user, plant=args.plant, seed=args.seed,
         out=args.out, video=args.video, camera=args.camera, max_time_s=args.max_time,
         control_rate_hz=args.control_rate, timestep_s=args.timestep, safety=not args.no_safety,
-        force=args.force, progress=not args.quiet,
+        force=args.force, progress=not args.quiet, report=not args.no_report, person=person,
     )
     summary = run_mission(config)
-    keys = ("success", "ended", "completion_time_s", "collisions", "leg_spread_m", "realtime_factor")
-    print(json.dumps({k: summary[k] for k in keys}))
+    keys = ("success", "ended", "completion_time_s", "collisions", "leg_spread_m", "realtime_factor",
+            "thought_accuracy", "eye_f1")
+    print(json.dumps({k: summary[k] for k in keys if k in summary}))
     if summary["ended"] == "unstable":
         print(f"bsi-mj: error: {summary['message']}", file=sys.stderr)
         return 1
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from bsi_mj.report import report_command
+
+    for path in report_command(args.run_dir):
+        print(f"wrote {path}")
+    return 0
+
+
+def _render(args: argparse.Namespace) -> int:
+    from bsi_mj.replay import render_run
+
+    if args.out.suffix.lower() != ".mp4":
+        raise UsageError(f"--out must be an .mp4 file (got {args.out})")
+    render_run(args.run_dir, args.camera, args.out, force=args.force, progress=not args.quiet)
     return 0

@@ -102,13 +102,18 @@ class ScriptedUser:
         return Intent(time_s, thought, progress.command)
 
 
-USERS = ("scripted",)
+USERS = ("scripted", "simulated")
 
 
-def make_user(name: str, map_spec: MapSpec, seed: int) -> IntentSource:
-    """The intent source named ``name``."""
+def make_user(name: str, map_spec: MapSpec, seed: int, person_params=None) -> IntentSource:
+    """The intent source named ``name``: 'scripted' (perfect intents) or 'simulated' (a
+    simulated person whose synthetic EEG goes through the real decoders)."""
     from bsi_mj.errors import UsageError
 
     if name == "scripted":
         return ScriptedUser()
+    if name == "simulated":
+        from bsi_mj.person import SimulatedPerson
+
+        return SimulatedPerson(map_spec, seed, person_params)
     raise UsageError(f"unknown user '{name}': choose one of {', '.join(USERS)}")

@@ -37,6 +37,8 @@ class Plant(Protocol):
 
     def advance(self, duration_s: float) -> None: ...
 
+    def drain_collisions(self) -> list[tuple[float, int, int, int]]: ...
+
 
 _NO_KEYS = np.empty(0, dtype=np.int64)
 _BAD_STATE_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
@@ -44,22 +46,41 @@ _BAD_STATE_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWAR
 
 
 class OnsetCounter:
-    """Counts onsets of contact pairs: a pair counts when it starts touching, not per step."""
+    """Counts onsets of contact pairs: a pair counts when it starts touching, not per step.
+
+    The keys of pairs that began touching are kept in ``new_keys`` until drained, so the
+    run can log which pair collided and when.
+    """
 
     def __init__(self) -> None:
-        self._touching = np.empty(0, dtype=np.int64)
+        self._touching = _NO_KEYS
         self.onsets = 0
+        self.new_keys: list[int] = []
 
     def update(self, keys: np.ndarray) -> int:
         """Record the set of pair keys touching now; returns how many just began."""
         if keys.size == 0:
-            self._touching = keys
+            self._touching = _NO_KEYS
             return 0
         keys = np.unique(keys)
-        new = int(np.count_nonzero(~np.isin(keys, self._touching, assume_unique=True)))
+        fresh = keys[~np.isin(keys, self._touching, assume_unique=True)]
         self._touching = keys
-        self.onsets += new
-        return new
+        self.onsets += len(fresh)
+        self.new_keys.extend(fresh.tolist())
+        return len(fresh)
+
+    def drain(self) -> list[int]:
+        keys, self.new_keys = self.new_keys, []
+        return keys
+
+
+def _drain_events(robot_pairs: OnsetCounter, wall_pairs: OnsetCounter, n_robots: int, n_walls: int,
+                  time_s: float) -> list[tuple[float, int, int, int]]:
+    """(time_s, kind, a, b) of collisions begun since the last drain: kind 0 robot-robot
+    (a, b robot indices), kind 1 robot-wall (a robot index, b wall index)."""
+    events = [(time_s, 0, k // n_robots, k % n_robots) for k in robot_pairs.drain()]
+    events += [(time_s, 1, k // max(n_walls, 1), k % max(n_walls, 1)) for k in wall_pairs.drain()]
+    return events
 
 
 def yaw_from_quat(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -134,6 +155,10 @@ class WheeledPlant:
     def poses(self) -> np.ndarray:
         return self.index.poses_from_qpos(self.data.qpos)
 
+    def drain_collisions(self) -> list[tuple[float, int, int, int]]:
+        """Collisions begun since the last call, stamped with the current time (see _drain_events)."""
+        return _drain_events(self._robot_pairs, self._wall_pairs, self.n_robots, self.index.n_walls, self.time_s)
+
     def apply(self, command: ControlOutput) -> None:
         wheels = np.clip(command.wheel_speeds_rad_s, -self._max_wheel, self._max_wheel)
         self.data.ctrl[self.index.actuator_index] = wheels
@@ -204,6 +229,10 @@ class HolonomicPlant:
 
     def poses(self) -> np.ndarray:
         return self._poses.copy()
+
+    def drain_collisions(self) -> list[tuple[float, int, int, int]]:
+        """Collisions begun since the last call, stamped with the current time (see _drain_events)."""
+        return _drain_events(self._robot_pairs, self._wall_pairs, self.n_robots, len(self._wall_half), self.time_s)
 
     def apply(self, command: ControlOutput) -> None:
         self._velocity = np.asarray(command.velocities_m_s, dtype=float)

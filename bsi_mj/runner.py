@@ -2,16 +2,16 @@
 
 The loop is the one the hardware runner will share: poses -> intent -> controller ->
 plant. In simulation the plant's clock drives everything, so a run is deterministic and
-as fast as the machine allows. Outputs (``ticks.csv`` as the run goes, ``summary.json``
-and ``video.mp4``) land in the run folder; a run that stops early (goal, time limit,
-instability, Ctrl-C) still leaves them readable.
+as fast as the machine allows. Outputs land in the run folder: the trial log
+``trial.h5`` (written as the run goes), ``summary.json`` (computed from the log and the
+plant), the figures ``fig_*.png`` and ``video.mp4``; a run that stops early (goal, time
+limit, instability, Ctrl-C) still leaves them readable, and a killed one keeps its log.
 """
 from __future__ import annotations
 
-import csv
 import json
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import mujoco
@@ -19,15 +19,18 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from bsi_mj.errors import UsageError
+from bsi_mj.maps import MAP_NAMES, map_path
 from bsi_mj.mission import RouteProgress, make_user
 from bsi_mj.plants import RobotIndex, SimulationUnstable, WheeledPlant, make_plant
 from bsi_mj.progress import ProgressBar
+from bsi_mj.report import FIGURES, draw_report
 from bsi_mj.render import VIDEO_FPS, FrameRenderer, VideoFile, draw_overlay
 from bsi_mj.scene import ROBOT_BODY, Scene, build_scene, robot_prefix
+from bsi_mj.trial_log import LOG_NAME, TrialLogWriter, code, read_log, standard_streams, summarize
 from controllers.safety import segments_from_boxes
 from controllers.swarm_controller import ControllerConfig, SwarmController
 
-RUN_FILES = ("summary.json", "ticks.csv", "video.mp4", "scene.xml")
+RUN_FILES = ("summary.json", LOG_NAME, "video.mp4", "scene.xml", *FIGURES)
 
 
 @dataclass
@@ -49,7 +52,8 @@ class RunConfig:
     force: bool = False
     progress: bool = True
     video_size: tuple[int, int] = (640, 480)
-    extra: dict = field(default_factory=dict)
+    report: bool = True
+    person: object | None = None  # PersonParams for --user simulated (None: defaults)
 
 
 def prepare_output_dir(path: Path, force: bool) -> Path:
@@ -90,29 +94,6 @@ def build_controller(scene: Scene, safety: bool = True, control_rate_hz: float =
         raise UsageError(f"map {m.path}: {exc}") from exc
 
 
-class TickLog:
-    """Per-tick trace written as the run goes (CSV, flushed every second of sim time)."""
-
-    COLUMNS = ("time_s", "leg", "thought", "command", "centroid_x_m", "centroid_y_m", "spread_m",
-               "min_distance_m", "safety_active", "a_m2_s", "b_m3_s", "drift_x_m_s", "drift_y_m_s")
-
-    def __init__(self, path: Path, flush_every: int = 30) -> None:
-        self._file = open(path, "w", newline="")
-        self._writer = csv.writer(self._file)
-        self._writer.writerow(self.COLUMNS)
-        self._flush_every = flush_every
-        self._rows = 0
-
-    def write(self, row: tuple) -> None:
-        self._writer.writerow(row)
-        self._rows += 1
-        if self._rows % self._flush_every == 0:
-            self._file.flush()
-
-    def close(self) -> None:
-        self._file.close()
-
-
 def swarm_stats(positions_m: np.ndarray) -> tuple[np.ndarray, float, float]:
     """Centroid (2,), spread (mean distance from the centroid, m) and least pair distance (m)."""
     centroid = positions_m.mean(axis=0)
@@ -142,18 +123,94 @@ def _validate(config: RunConfig) -> None:
                          f"({1.0 / config.control_rate_hz:.4f} s); use a smaller --timestep")
 
 
+def _run_meta(config: RunConfig, scene: Scene, controller: SwarmController, user) -> dict:
+    """What the log records about the run's settings (read back by report and render)."""
+    cfg = controller.config
+    meta = {
+        # a map name where it is a shipped map, else the file's path: what load_map reads back
+        "map": scene.map.name if scene.map.name in MAP_NAMES and map_path(scene.map.name) == scene.map.path
+        else str(scene.map.path),
+        "robots": scene.n_robots,
+        "plant": config.plant, "user": user.name, "seed": config.seed, "safety": config.safety,
+        "control_rate_hz": config.control_rate_hz,
+        "physics_timestep_s": config.timestep_s if config.plant == "wheeled" else None,
+        "gain_preset": cfg.preset, "formation_gain": cfg.formation_gain,
+        "drift_speed_m_s": cfg.drift_speed_m_s, "max_speed_m_s": cfg.max_speed_m_s,
+        "offset_m": cfg.offset_m, "robot": asdict(scene.robot),
+    }
+    params = getattr(user, "params", None)
+    if params is not None:
+        meta["person"] = asdict(params)
+    return meta
+
+
+class _TickRecorder:
+    """Turns one control tick (intent, command, person's signals, collisions) into log rows."""
+
+    def __init__(self, log: TrialLogWriter) -> None:
+        self.log = log
+
+    def calibration(self, user) -> None:
+        data = getattr(user, "calibration_metrics", None)
+        if data is None:
+            return
+        cues = np.array([code("thoughts", c) for c in data.cues], dtype=np.int8)
+        self.log.append("calibration_metrics", time_s=data.times_s, values=data.values, cue=cues)
+
+    def tick(self, t: float, leg: int, intent, truth, command, poses: np.ndarray) -> None:
+        person = truth if truth is not None and hasattr(truth, "eeg_uV") else None
+        true_thought = person.true_thought if person else intent.thought
+        true_command = person.true_command if person else intent.eye_command
+        self.log.append(
+            "ticks", time_s=t, leg=leg,
+            thought_decoded=code("thoughts", intent.thought),
+            p_aggregate=person.p_aggregate if person else np.nan,
+            command_decoded=code("commands", intent.eye_command),
+            thought_true=code("thoughts", true_thought), command_true=code("commands", true_command),
+            a_m2_s=command.a, b_m3_s=command.b, drift_m_s=command.drift_m_s,
+            safety_active=command.safety_active, poses=poses,
+            wheel_speeds_rad_s=command.wheel_speeds_rad_s,
+        )
+        if person is None:
+            return
+        self.log.append("eeg", time_s=person.eeg_time_s, uV=person.eeg_uV)
+        self.log.append("metrics", time_s=person.metrics_time_s, values=person.metrics)
+        if person.true_events:
+            onset, kind, direction = zip(*person.true_events)
+            self.log.append("eye_truth", time_s=np.array(onset),
+                            kind=np.array([code("eye_kinds", k) for k in kind], dtype=np.int8),
+                            direction=np.array([code("directions", d or None) for d in direction], dtype=np.int8))
+        if person.decoded_events:
+            onset, direction = zip(*person.decoded_events)
+            self.log.append("eye_decoded", time_s=np.array(onset),
+                            direction=np.array([code("directions", d) for d in direction], dtype=np.int8))
+
+    def collisions(self, events: list[tuple[float, int, int, int]]) -> None:
+        if events:
+            t, kind, a, b = (np.array(column) for column in zip(*events))
+            self.log.append("collisions", time_s=t, kind=kind.astype(np.int8), a=a, b=b)
+
+
 def run_mission(config: RunConfig) -> dict:
     """Run one mission and write its outputs; returns the summary (also in summary.json)."""
     _validate(config)
     scene = build_scene(config.map, config.robots, seed=config.seed)
     controller = build_controller(scene, config.safety, config.control_rate_hz)
-    user = make_user(config.user, scene.map, config.seed)
+    user = make_user(config.user, scene.map, config.seed, config.person)
     plant = make_plant(config.plant, scene, config.timestep_s)
     out = prepare_output_dir(config.out, config.force)
     scene.write(out / "scene.xml")
     progress = RouteProgress(scene.map)
     max_time = scene.map.max_time_s if config.max_time_s is None else config.max_time_s
     dt = 1.0 / config.control_rate_hz
+    bar = ProgressBar(f"{scene.map.name} x{config.robots} {config.plant}", enabled=config.progress)
+
+    calibration = None
+    if hasattr(user, "calibrate"):
+        bar.finish("calibrating the thought decoder (60 s of cued thoughts) ...")
+        calibration = user.calibrate()
+        bar.finish(f"calibration: {calibration.n_iter} iterations ({calibration.stop_reason}), "
+                   f"log-likelihood {calibration.log_likelihood:.1f}, match score {calibration.match_score:.3f}")
 
     video = renderer = display = None
     if config.video:
@@ -165,9 +222,10 @@ def run_mission(config: RunConfig) -> dict:
         display_index = RobotIndex(scene.model, scene.n_robots)
         axle_height_m = float(scene.spec.body(robot_prefix(0) + ROBOT_BODY).pos[2])
 
-    log = TickLog(out / "ticks.csv", flush_every=max(1, int(round(config.control_rate_hz))))
-    bar = ProgressBar(f"{scene.map.name} x{config.robots} {config.plant}", enabled=config.progress)
-    leg_spreads: list[list[float]] = [[] for _ in range(4)]
+    log = TrialLogWriter(out / LOG_NAME, _run_meta(config, scene, controller, user),
+                         standard_streams(scene.n_robots))
+    recorder = _TickRecorder(log)
+    recorder.calibration(user)
     min_distance = float("inf")
     ended, message = "max_time", ""
     completion_time = None
@@ -188,11 +246,7 @@ def run_mission(config: RunConfig) -> dict:
                 break
             intent = user.intent(t, poses, progress)
             command = controller.step(poses, intent.thought, intent.eye_command)
-            leg_spreads[leg - 1].append(spread)
-            log.write((f"{t:.4f}", leg, intent.thought, intent.eye_command or "", f"{centroid[0]:.4f}",
-                       f"{centroid[1]:.4f}", f"{spread:.4f}", f"{closest:.4f}", command.safety_active,
-                       f"{command.a:.6g}", f"{command.b:.6g}", f"{command.drift_m_s[0]:.4f}",
-                       f"{command.drift_m_s[1]:.4f}"))
+            recorder.tick(t, leg, intent, getattr(user, "last_tick", None), command, poses)
             if video is not None and t >= next_frame_s - 0.5 * dt:
                 if not isinstance(plant, WheeledPlant):
                     display_index.set_poses(display.qpos, poses, axle_height_m)
@@ -201,13 +255,14 @@ def run_mission(config: RunConfig) -> dict:
                 frame = draw_overlay(renderer.render(display), [
                     f"t {t:6.1f} s   leg {leg}/4",
                     f"thought {intent.thought}",
-                    f"command {intent.eye_command or '-'}",
+                    f"command {controller.drift.command or '-'}",
                 ])
                 while t >= next_frame_s - 0.5 * dt:  # slower control rates repeat frames
                     video.write(frame)
                     next_frame_s += 1.0 / VIDEO_FPS
             plant.apply(command)
             plant.advance(dt)
+            recorder.collisions(plant.drain_collisions())
             ticks += 1
             bar.update(progress.fraction(centroid),
                        f"t={t:6.1f}s leg {leg}/4 spread {spread:4.2f} m")
@@ -216,12 +271,13 @@ def run_mission(config: RunConfig) -> dict:
     except KeyboardInterrupt:
         ended, message = "interrupted", "stopped by the user (Ctrl-C)"
     finally:
-        log.close()
+        wall = time.perf_counter() - wall_start
+        log.close(final={"ended": ended, "completion_time_s": completion_time, "message": message})
         if video is not None:
             video.close()
             renderer.close()
-    wall = time.perf_counter() - wall_start
     sim_time = plant.time_s
+    logged = summarize(read_log(out / LOG_NAME))
     summary = {
         "success": ended == "goal",
         "ended": ended,
@@ -233,9 +289,10 @@ def run_mission(config: RunConfig) -> dict:
         "seed": config.seed,
         "safety": config.safety,
         "collisions": dict(plant.collisions),
-        "leg_spread_m": [float(np.mean(s)) if s else None for s in leg_spreads],
+        "leg_spread_m": logged["leg_spread_m"],
         "legs_reached": progress.leg,
         "min_distance_m": min_distance,
+        "final_max_distance_m": float(np.linalg.norm(poses[:, :2] - poses[:, :2].mean(axis=0), axis=1).max()),
         "sim_time_s": sim_time,
         "wall_time_s": wall,
         "realtime_factor": sim_time / wall if wall > 0 else None,
@@ -245,11 +302,32 @@ def run_mission(config: RunConfig) -> dict:
         "video": "video.mp4" if video is not None else None,
         "video_frames": video.frames if video is not None else 0,
     }
+    if hasattr(user, "stats"):
+        stats = user.stats()
+        summary["thought_accuracy"] = logged["thought_accuracy"]
+        for key in ("eye_precision", "eye_recall", "eye_f1", "commands_issued", "commands_decoded",
+                    "unintended_movements", "blinks", "blink_false_commands"):
+            summary[key] = stats.get(key)
+        summary["person_mean_tick_ms"] = stats.get("mean_tick_ms")
+    if calibration is not None:
+        summary["calibration"] = {"iterations": calibration.n_iter, "converged": calibration.converged,
+                                  "stop_reason": calibration.stop_reason,
+                                  "log_likelihood": calibration.log_likelihood,
+                                  "assignment": list(calibration.state_thoughts),
+                                  "assignment_score": calibration.match_score}
     if message:
         summary["message"] = message
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable) + "\n")
+    figures = draw_report(read_log(out / LOG_NAME), scene.map, out) if config.report else []
     outcome = {"goal": f"reached the goal in {completion_time:.1f} s" if completion_time is not None else "",
                "max_time": f"stopped at the time limit ({max_time:.0f} s) on leg {progress.leg}/4",
                "unstable": message, "interrupted": message}[ended]
-    bar.finish(f"{outcome}; {sim_time / max(wall, 1e-9):.1f}x real time; summary in {out / 'summary.json'}")
+    bar.finish(f"{outcome}; {sim_time / max(wall, 1e-9):.1f}x real time; summary in {out / 'summary.json'}"
+               + (f", {len(figures)} figures" if figures else ""))
     return summary
+
+
+def _jsonable(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -35,6 +35,7 @@ from bsi_mj.errors import UsageError
 FORMAT = "bsi-mj-trial-log"
 VERSION = 1
 LOG_NAME = "trial.h5"
+_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 # HDF5 1.10 object formats: the oldest that allows SWMR, readable by HDF5 >= 1.10 tools.
 _LIBVER = ("v110", "v110")
 
@@ -237,8 +238,7 @@ class TrialLogWriter:
                 continue
             start = buf.written
             for col, ds in self._datasets[name].items():
-                ds.resize(start + n, axis=0)
-                ds[start:start + n] = buf.arrays[col][:n]
+                _write_rows(ds, start, buf.arrays[col][:n])
             buf.written = start + n
             buf.n = 0
         self._file.flush()
@@ -268,6 +268,16 @@ class TrialLogWriter:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self.close({"closed_by": "exception", "error": repr(exc)} if exc is not None else None)
+
+
+def _write_rows(ds, start: int, rows: np.ndarray) -> None:
+    """Grow ``ds`` and write ``rows`` at ``start`` (low-level h5py: half the cost of ds[a:b] = rows)."""
+    import h5py
+
+    ds.resize(start + len(rows), axis=0)
+    file_space = ds.id.get_space()
+    file_space.select_hyperslab((start,) + (0,) * (rows.ndim - 1), rows.shape)
+    ds.id.write(h5py.h5s.create_simple(rows.shape), file_space, np.ascontiguousarray(rows))
 
 
 def _json_default(value):
@@ -321,13 +331,37 @@ class TrialLog:
         return p is not None and len(p) > 0 and bool(np.isfinite(p).any())
 
 
+def _superblock(path: Path) -> tuple[int, int] | None:
+    """(consistency flags, stored end-of-file address) of a version 2/3 superblock at 0, else None."""
+    with open(path, "rb") as fh:
+        head = fh.read(12 + 3 * 8)
+    if len(head) < 12 or head[:8] != _SIGNATURE or head[8] not in (2, 3) or head[9] not in (4, 8):
+        return None
+    so = head[9]
+    if len(head) < 12 + 3 * so:
+        return None
+    eof = int.from_bytes(head[12 + 2 * so:12 + 3 * so], "little")
+    return head[11], eof
+
+
 def _open_for_reading(path: Path):
     import h5py
 
-    try:
-        return h5py.File(path, "r", swmr=True)  # also opens a live or killed SWMR log
-    except OSError:
-        return h5py.File(path, "r")
+    block = _superblock(path)
+    if block is None or block[0] == 0:
+        return h5py.File(path, "r")  # closed cleanly: HDF5's own checks (truncation...) apply
+    # "Open for writing": a live or a killed writer. Only SWMR read opens it, and SWMR read
+    # skips HDF5's truncation check (and would retry a missing object for a long time).
+    size = path.stat().st_size
+    deadline = time.monotonic() + 0.5
+    while size < block[1] and time.monotonic() < deadline:  # a live writer may be extending it
+        time.sleep(0.05)
+        size = path.stat().st_size
+        block = _superblock(path) or block
+    if size < block[1]:
+        raise LogError(f"trial log {path} is truncated ({size} of {block[1]} bytes); "
+                       "the file is damaged beyond repair, rerun the mission")
+    return h5py.File(path, "r", swmr=True)
 
 
 def read_log(path: str | Path) -> TrialLog:
@@ -349,7 +383,8 @@ def read_log(path: str | Path) -> TrialLog:
     except LogError:
         raise
     except (OSError, RuntimeError, ValueError) as exc:
-        raise LogError(f"cannot open trial log {path}: {_one_line(exc)}; the file is damaged, rerun the mission") from None
+        raise LogError(f"cannot open trial log {path}: {_one_line(exc)}; "
+                       "the file is damaged, rerun the mission") from None
     try:
         with f:
             fmt = _attr_str(f.attrs.get("format"))
@@ -362,7 +397,8 @@ def read_log(path: str | Path) -> TrialLog:
                 raise LogError(f"{path}: trial log version {version}, this bsi-mj reads version {VERSION}; {hint}")
             try:
                 meta = json.loads(_attr_str(f.attrs.get("meta", "{}")))
-                codes = {k: tuple(v) for k, v in json.loads(_attr_str(f.attrs.get("codes", "{}"))).items()} or dict(CODES)
+                tables = json.loads(_attr_str(f.attrs.get("codes", "{}")))
+                codes = {k: tuple(v) for k, v in tables.items()} or dict(CODES)
                 final = json.loads(_attr_str(f.attrs["final"])) if "final" in f.attrs else None
             except (json.JSONDecodeError, TypeError) as exc:
                 raise LogError(f"{path}: damaged log attributes ({exc}); rerun the mission") from None
@@ -440,7 +476,6 @@ def _lookup3(data: bytes, initval: int = 0) -> int:
     return c
 
 
-_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 def clear_open_flag(path: str | Path) -> bool:
@@ -515,11 +550,20 @@ def summarize(log: TrialLog) -> dict:
     if n and "command_decoded" in ticks:
         cd = ticks["command_decoded"].astype(int)
         out["command_ticks"] = {name: int(np.count_nonzero(cd == k)) for k, name in enumerate(CODES["commands"])}
+    # Commands issued: decoded eye movements where logged, else each change to a new command.
+    if log.has("eye_decoded"):
+        out["commands_issued"] = log.rows("eye_decoded")
+    elif n and "command_decoded" in ticks:
+        cd = ticks["command_decoded"].astype(int)
+        out["commands_issued"] = int(np.count_nonzero((cd >= 0) & (cd != np.concatenate([[-1], cd[:-1]]))))
+    else:
+        out["commands_issued"] = 0
     if n and "safety_active" in ticks:
         out["safety_active_share"] = float(np.mean(ticks["safety_active"] > 0))
     if log.has("eye_decoded"):
         d = log.streams["eye_decoded"]["direction"].astype(int)
-        out["eye_commands_decoded"] = {name: int(np.count_nonzero(d == k)) for k, name in enumerate(CODES["directions"])}
+        out["eye_commands_decoded"] = {name: int(np.count_nonzero(d == k))
+                                       for k, name in enumerate(CODES["directions"])}
     if log.has("eye_truth"):
         k = log.streams["eye_truth"]["kind"].astype(int)
         out["eye_events_true"] = {name: int(np.count_nonzero(k == i)) for i, name in enumerate(CODES["eye_kinds"])}

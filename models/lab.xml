@@ -62,10 +62,10 @@
     <site name="route_wp1" type="sphere" pos="1.425 0.975 0.005" size="0.03" rgba="0.9 0.6 0.1 0.8"/>
     <site name="route_wp2" type="sphere" pos="1.425 -0.825 0.005" size="0.03" rgba="0.9 0.6 0.1 0.8"/>
     <site name="route_wp3" type="sphere" pos="-1.425 -0.825 0.005" size="0.03" rgba="0.9 0.6 0.1 0.8"/>
-    <site name="route_wp4" type="sphere" pos="-1.425 0.1 0.005" size="0.03" rgba="0.8 0.1 0.1 0.8"/>
+    <site name="route_wp4" type="sphere" pos="-1.425 0.275 0.005" size="0.03" rgba="0.8 0.1 0.1 0.8"/>
 
     <site name="start" type="box" pos="-1.425 0.975 0.001" size="0.5 0.45 0.0005" rgba="0.1 0.7 0.1 0.25"/>
-    <site name="goal" type="box" pos="-1.425 0.1 0.001" size="0.55 0.3 0.0005" rgba="0.8 0.1 0.1 0.25"/>
+    <site name="goal" type="box" pos="-1.425 0.275 0.001" size="0.55 0.175 0.0005" rgba="0.8 0.1 0.1 0.25"/>
     <site name="leg1" type="box" pos="0 0.975 0.0005" size="2 0.525 0.0005" group="5" rgba="0 0 1 0.1"/>
     <site name="leg2" type="box" pos="1.425 0 0.0005" size="0.575 1.5 0.0005" group="5" rgba="0 0 1 0.1"/>
     <site name="leg3" type="box" pos="0 -0.825 0.0005" size="2 0.275 0.0005" group="5" rgba="1 0 0 0.1"/>

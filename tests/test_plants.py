@@ -8,6 +8,7 @@ from bsi_mj.cli import main
 from bsi_mj.plants import HolonomicPlant, OnsetCounter, SimulationUnstable, WheeledPlant
 from bsi_mj.runner import build_controller
 from bsi_mj.scene import build_scene
+from bsi_mj.trial_log import read_log
 from controllers.swarm_controller import ControlOutput
 
 
@@ -97,7 +98,8 @@ def test_unstable_run_stops_with_a_message_and_keeps_its_outputs(tmp_path, monke
     assert "physics went unstable" in capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ended"] == "unstable" and summary["success"] is False
-    assert len((out / "ticks.csv").read_text().splitlines()) == 1 + 40
+    log = read_log(out / "trial.h5")
+    assert log.rows("ticks") == 40 and log.final["ended"] == "unstable"
 
 
 def test_map_with_non_positive_gain_is_refused(tmp_path, capsys):

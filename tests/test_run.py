@@ -1,5 +1,4 @@
 """Whole missions through the command line: success, spread, collisions, determinism, errors."""
-import csv
 import json
 import subprocess
 import sys
@@ -10,6 +9,7 @@ import numpy as np
 import pytest
 
 from bsi_mj.cli import main
+from bsi_mj.trial_log import names, read_log
 
 TIMING_KEYS = {"wall_time_s", "realtime_factor"}
 
@@ -26,8 +26,10 @@ def _assert_mission_done(summary: dict) -> None:
     assert summary["collisions"] == {"robot_robot": 0, "robot_wall": 0}
     spread = summary["leg_spread_m"]
     assert all(s is not None for s in spread)
-    # aggregated through the narrow leg 3: well below every other leg
-    assert spread[2] < 0.8 * min(spread[0], spread[1], spread[3])
+    # aggregated through the narrow leg 3: well below the dispersed legs 1 and 2, and below
+    # leg 4 (which starts aggregated and disperses on the way to the goal)
+    assert spread[2] < 0.75 * min(spread[0], spread[1])
+    assert spread[2] < 0.85 * spread[3]
 
 
 def test_lab_three_wheeled_robots_complete_the_mission(tmp_path):
@@ -54,7 +56,9 @@ def test_same_seed_same_summary(tmp_path):
     a = _run(tmp_path, "--map", "lab", "--robots", "3", "--seed", "5", "--max-time", "20", name="a")
     b = _run(tmp_path, "--map", "lab", "--robots", "3", "--seed", "5", "--max-time", "20", name="b")
     assert {k: v for k, v in a.items() if k not in TIMING_KEYS} == {k: v for k, v in b.items() if k not in TIMING_KEYS}
-    assert (tmp_path / "a" / "ticks.csv").read_text() == (tmp_path / "b" / "ticks.csv").read_text()
+    log_a, log_b = read_log(tmp_path / "a" / "trial.h5"), read_log(tmp_path / "b" / "trial.h5")
+    for column in ("poses", "wheel_speeds_rad_s", "thought_decoded", "command_decoded"):
+        np.testing.assert_array_equal(log_a.ticks[column], log_b.ticks[column])
 
 
 def test_time_limit_ends_the_run_and_says_so(tmp_path):
@@ -62,8 +66,10 @@ def test_time_limit_ends_the_run_and_says_so(tmp_path):
     assert summary["success"] is False and summary["ended"] == "max_time"
     assert summary["completion_time_s"] is None
     assert summary["sim_time_s"] == pytest.approx(2.0, abs=0.05)
-    rows = list(csv.DictReader((tmp_path / "run" / "ticks.csv").open()))
-    assert len(rows) == 60 and rows[0]["thought"] == "disperse" and rows[0]["command"] == "right"
+    ticks = read_log(tmp_path / "run" / "trial.h5").ticks
+    assert len(ticks["time_s"]) == 60
+    assert names("thoughts", ticks["thought_decoded"][:1]) == ["disperse"]
+    assert names("commands", ticks["command_decoded"][:1]) == ["right"]
 
 
 def test_safety_layer_prevents_collisions_that_happen_without_it(tmp_path):

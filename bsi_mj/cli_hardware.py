@@ -1,0 +1,39 @@
+"""Hardware-side sub-commands: ``bsi-mj twin`` (the digital twin of the lab)."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``twin`` to the top-level parser."""
+    twin = sub.add_parser("twin", help="run the MuJoCo scene as the lab: NatNet poses over UDP, XBee/serial on a pty")
+    twin.add_argument("--map", default="lab", help="lab | campus or a map .xml file")
+    twin.add_argument("--robots", type=int, default=3)
+    twin.add_argument("--seed", type=int, default=0)
+    twin.add_argument("--natnet-port", type=int, default=1511, help="UDP port to stream to (0: pick a free one)")
+    twin.add_argument("--natnet-host", default="127.0.0.1", help="address to stream to (unicast or multicast)")
+    twin.add_argument("--natnet-version", default="4.1", help="NatNet version of the frames (3.0 to 4.2)")
+    twin.add_argument("--up-axis", choices=("y", "z"), default="y", help="Motive's up axis (default Y-up)")
+    twin.add_argument("--mocap-rate", type=float, default=120.0, metavar="HZ")
+    twin.add_argument("--serial-pty", action="store_true", help="open a pseudo-terminal for the radio link")
+    twin.add_argument("--link", choices=("xbee-api", "serial-transparent"), default="xbee-api")
+    twin.add_argument("--api-mode", type=int, choices=(1, 2), default=2)
+    twin.add_argument("--latency", type=float, default=0.015, metavar="SECONDS", help="radio link latency")
+    twin.add_argument("--loss-rate", type=float, default=0.0, help="share of radio packets lost (0..1)")
+    twin.add_argument("--duration", type=float, default=None, metavar="SECONDS", help="stop after this long")
+    twin.add_argument("--write-config", type=Path, default=None, help="also write a trial .toml for this twin")
+    twin.add_argument("--status-every", type=float, default=0.0, metavar="SECONDS")
+    twin.set_defaults(handler=_twin)
+
+
+def _twin(args: argparse.Namespace) -> int:
+    from bsi_mj.twin import twin_command
+
+    return twin_command(
+        map_name=args.map, robots=args.robots, seed=args.seed, natnet_port=args.natnet_port,
+        natnet_host=args.natnet_host, natnet_version=args.natnet_version, up_axis=args.up_axis,
+        mocap_rate_hz=args.mocap_rate, serial_pty=args.serial_pty, link=args.link, api_mode=args.api_mode,
+        latency_s=args.latency, loss_rate=args.loss_rate, duration_s=args.duration,
+        write_config=args.write_config, status_every_s=args.status_every,
+    )
