@@ -39,6 +39,7 @@ def one_run(args: tuple[str, int, str, str]) -> dict:
 def describe(map_name: str, runs: list[dict]) -> dict:
     spreads = np.array([[np.nan if s is None else s for s in r["leg_spread_m"]] for r in runs])
     others = np.nanmin(spreads[:, [0, 1, 3]], axis=1)
+    dispersed = np.nanmin(spreads[:, [0, 1]], axis=1)
     f1 = [r.get("eye_f1") for r in runs]
     result = {
         "map": map_name, "robots": ROBOTS[map_name], "seeds": len(runs),
@@ -47,6 +48,8 @@ def describe(map_name: str, runs: list[dict]) -> dict:
         "robot_wall_collisions": int(sum(r["collisions"]["robot_wall"] for r in runs)),
         "edge3_over_other_edges_spread": {"mean": float(np.nanmean(spreads[:, 2] / others)),
                                           "worst": float(np.nanmax(spreads[:, 2] / others))},
+        "edge3_over_edges_1_2_spread": {"mean": float(np.nanmean(spreads[:, 2] / dispersed)),
+                                        "worst": float(np.nanmax(spreads[:, 2] / dispersed))},
         "leg_spread_m_mean": [float(v) for v in np.nanmean(spreads, axis=0)],
         "thought_accuracy": {"mean": float(np.mean([r["thought_accuracy"] for r in runs])),
                              "worst": float(np.min([r["thought_accuracy"] for r in runs]))},
@@ -86,7 +89,8 @@ def main() -> int:
         print(f"{r['map']} ({r['robots']} robots): {r['successes']}/{r['seeds']} missions succeed; "
               f"collisions robot-robot {r['robot_robot_collisions']}, robot-wall {r['robot_wall_collisions']}")
         print(f"  edge-3 spread / least other edge: mean {r['edge3_over_other_edges_spread']['mean']:.2f}, "
-              f"worst {r['edge3_over_other_edges_spread']['worst']:.2f}")
+              f"worst {r['edge3_over_other_edges_spread']['worst']:.2f}; / least of edges 1-2 (dispersed): "
+              f"mean {r['edge3_over_edges_1_2_spread']['mean']:.2f}, worst {r['edge3_over_edges_1_2_spread']['worst']:.2f}")
         print(f"  thought accuracy mean {r['thought_accuracy']['mean']:.3f} (worst {r['thought_accuracy']['worst']:.3f}); "
               f"eye F1 mean {r['eye_f1']['mean']:.3f} (worst {r['eye_f1']['worst']:.3f})")
         print(f"  real-time factor with decoding, no video: mean {r['realtime_factor']['mean']:.2f} "

@@ -17,11 +17,12 @@ import mujoco
 import numpy as np
 
 from bsi_mj.errors import UsageError
+from bsi_mj.loop import PlantFault
 from bsi_mj.scene import ROBOT_BODY, Scene, robot_prefix
 from controllers.swarm_controller import ControlOutput
 
 
-class SimulationUnstable(RuntimeError):
+class SimulationUnstable(PlantFault):
     """The physics diverged (NaN or MuJoCo's bad-acceleration reset); the run must stop."""
 
 
@@ -69,6 +70,11 @@ class OnsetCounter:
         self.new_keys.extend(fresh.tolist())
         return len(fresh)
 
+    @property
+    def touching(self) -> bool:
+        """True while some pair is in contact."""
+        return self._touching.size > 0
+
     def drain(self) -> list[int]:
         keys, self.new_keys = self.new_keys, []
         return keys
@@ -105,6 +111,7 @@ class RobotIndex:
         for i in range(n_robots):
             self.geom_robot[model.geom(robot_prefix(i) + "chassis").id] = i
         wall_ids = [g for g in range(model.ngeom) if (model.geom(g).name or "").startswith("wall_")]
+        self.geom_is_chassis = self.geom_robot >= 0
         self.geom_wall = np.full(model.ngeom, -1, dtype=np.int64)
         self.geom_wall[wall_ids] = np.arange(len(wall_ids))
         self.n_walls = len(wall_ids)
@@ -165,12 +172,13 @@ class WheeledPlant:
 
     def _count_contacts(self) -> None:
         geoms = self.data.contact.geom[: self.data.ncon]
-        robot = self.index.geom_robot[geoms]
-        touches = robot.max(axis=1) >= 0  # contacts with a chassis: rare, so test them first
-        if not touches.any():
-            self._robot_pairs.update(_NO_KEYS)
-            self._wall_pairs.update(_NO_KEYS)
+        if not self.index.geom_is_chassis[geoms].any():  # contacts with a chassis are rare
+            if self._robot_pairs.touching or self._wall_pairs.touching:
+                self._robot_pairs.update(_NO_KEYS)
+                self._wall_pairs.update(_NO_KEYS)
             return
+        robot = self.index.geom_robot[geoms]
+        touches = robot.max(axis=1) >= 0
         robot, wall = robot[touches], self.index.geom_wall[geoms[touches]]
         both = robot.min(axis=1) >= 0
         pairs = np.sort(robot[both], axis=1)

@@ -10,8 +10,7 @@ limit, instability, Ctrl-C) still leaves them readable, and a killed one keeps i
 from __future__ import annotations
 
 import json
-import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import mujoco
@@ -21,12 +20,13 @@ from scipy.spatial import cKDTree
 from bsi_mj.errors import UsageError
 from bsi_mj.maps import MAP_NAMES, map_path
 from bsi_mj.mission import RouteProgress, make_user
-from bsi_mj.plants import RobotIndex, SimulationUnstable, WheeledPlant, make_plant
+from bsi_mj.loop import TickRecorder, run_loop
+from bsi_mj.plants import RobotIndex, WheeledPlant, make_plant
 from bsi_mj.progress import ProgressBar
 from bsi_mj.report import FIGURES, draw_report
 from bsi_mj.render import VIDEO_FPS, FrameRenderer, VideoFile, draw_overlay
 from bsi_mj.scene import ROBOT_BODY, Scene, build_scene, robot_prefix
-from bsi_mj.trial_log import LOG_NAME, TrialLogWriter, code, read_log, standard_streams, summarize
+from bsi_mj.trial_log import LOG_NAME, TrialLogWriter, read_log, standard_streams, summarize
 from controllers.safety import segments_from_boxes
 from controllers.swarm_controller import ControllerConfig, SwarmController
 
@@ -94,14 +94,15 @@ def build_controller(scene: Scene, safety: bool = True, control_rate_hz: float =
         raise UsageError(f"map {m.path}: {exc}") from exc
 
 
-def swarm_stats(positions_m: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """Centroid (2,), spread (mean distance from the centroid, m) and least pair distance (m)."""
-    centroid = positions_m.mean(axis=0)
-    spread = float(np.linalg.norm(positions_m - centroid, axis=1).mean())
-    if len(positions_m) < 2:
-        return centroid, spread, float("inf")
-    nearest, _ = cKDTree(positions_m).query(positions_m, k=2)
-    return centroid, spread, float(nearest[:, 1].min())
+def least_distance_m(poses: np.ndarray) -> float:
+    """Least centre-to-centre distance between two robots over logged poses (T, M, 3)."""
+    if poses.shape[0] == 0 or poses.shape[1] < 2:
+        return float("inf")
+    least = np.inf
+    for frame in np.asarray(poses[:, :, :2], dtype=np.float64):
+        nearest, _ = cKDTree(frame).query(frame, k=2)
+        least = min(least, float(nearest[:, 1].min()))
+    return least
 
 
 def _validate(config: RunConfig) -> None:
@@ -144,51 +145,41 @@ def _run_meta(config: RunConfig, scene: Scene, controller: SwarmController, user
     return meta
 
 
-class _TickRecorder:
-    """Turns one control tick (intent, command, person's signals, collisions) into log rows."""
+class _VideoObserver:
+    """Writes a 30 fps video of the run as it goes, with time, leg, thought and command."""
 
-    def __init__(self, log: TrialLogWriter) -> None:
-        self.log = log
+    def __init__(self, scene: Scene, plant, controller: SwarmController, config: RunConfig, path: Path,
+                 period_s: float) -> None:
+        width, height = config.video_size
+        self.scene, self.plant, self.controller, self.period_s = scene, plant, controller, period_s
+        self.renderer = FrameRenderer(scene.model, config.camera, width, height)
+        self.file = VideoFile(path, width, height)
+        # The wheeled plant is drawn from its live data; point robots are posed into a copy.
+        self.live = isinstance(plant, WheeledPlant)
+        self.display = plant.data if self.live else mujoco.MjData(scene.model)
+        self.index = RobotIndex(scene.model, scene.n_robots)
+        self.axle_height_m = float(scene.spec.body(robot_prefix(0) + ROBOT_BODY).pos[2])
+        self.next_frame_s = 0.0
 
-    def calibration(self, user) -> None:
-        data = getattr(user, "calibration_metrics", None)
-        if data is None:
+    def on_tick(self, t, leg, intent, command, poses) -> None:
+        if t < self.next_frame_s - 0.5 * self.period_s:
             return
-        cues = np.array([code("thoughts", c) for c in data.cues], dtype=np.int8)
-        self.log.append("calibration_metrics", time_s=data.times_s, values=data.values, cue=cues)
+        if not self.live:
+            self.index.set_poses(self.display.qpos, poses, self.axle_height_m)
+            mujoco.mj_kinematics(self.scene.model, self.display)
+            mujoco.mj_camlight(self.scene.model, self.display)  # cameras follow the kinematics
+        frame = draw_overlay(self.renderer.render(self.display), [
+            f"t {t:6.1f} s   leg {leg}/4",
+            f"thought {intent.thought}",
+            f"command {self.controller.drift.command or '-'}",
+        ])
+        while t >= self.next_frame_s - 0.5 * self.period_s:  # slower control rates repeat frames
+            self.file.write(frame)
+            self.next_frame_s += 1.0 / VIDEO_FPS
 
-    def tick(self, t: float, leg: int, intent, truth, command, poses: np.ndarray) -> None:
-        person = truth if truth is not None and hasattr(truth, "eeg_uV") else None
-        true_thought = person.true_thought if person else intent.thought
-        true_command = person.true_command if person else intent.eye_command
-        self.log.append(
-            "ticks", time_s=t, leg=leg,
-            thought_decoded=code("thoughts", intent.thought),
-            p_aggregate=person.p_aggregate if person else np.nan,
-            command_decoded=code("commands", intent.eye_command),
-            thought_true=code("thoughts", true_thought), command_true=code("commands", true_command),
-            a_m2_s=command.a, b_m3_s=command.b, drift_m_s=command.drift_m_s,
-            safety_active=command.safety_active, poses=poses,
-            wheel_speeds_rad_s=command.wheel_speeds_rad_s,
-        )
-        if person is None:
-            return
-        self.log.append("eeg", time_s=person.eeg_time_s, uV=person.eeg_uV)
-        self.log.append("metrics", time_s=person.metrics_time_s, values=person.metrics)
-        if person.true_events:
-            onset, kind, direction = zip(*person.true_events)
-            self.log.append("eye_truth", time_s=np.array(onset),
-                            kind=np.array([code("eye_kinds", k) for k in kind], dtype=np.int8),
-                            direction=np.array([code("directions", d or None) for d in direction], dtype=np.int8))
-        if person.decoded_events:
-            onset, direction = zip(*person.decoded_events)
-            self.log.append("eye_decoded", time_s=np.array(onset),
-                            direction=np.array([code("directions", d) for d in direction], dtype=np.int8))
-
-    def collisions(self, events: list[tuple[float, int, int, int]]) -> None:
-        if events:
-            t, kind, a, b = (np.array(column) for column in zip(*events))
-            self.log.append("collisions", time_s=t, kind=kind.astype(np.int8), a=a, b=b)
+    def close(self) -> None:
+        self.file.close()
+        self.renderer.close()
 
 
 def run_mission(config: RunConfig) -> dict:
@@ -212,72 +203,28 @@ def run_mission(config: RunConfig) -> dict:
         bar.finish(f"calibration: {calibration.n_iter} iterations ({calibration.stop_reason}), "
                    f"log-likelihood {calibration.log_likelihood:.1f}, match score {calibration.match_score:.3f}")
 
-    video = renderer = display = None
-    if config.video:
-        width, height = config.video_size
-        renderer = FrameRenderer(scene.model, config.camera, width, height)
-        video = VideoFile(out / "video.mp4", width, height)
-        # The wheeled plant is drawn from its live data; point robots are posed into a copy.
-        display = plant.data if isinstance(plant, WheeledPlant) else mujoco.MjData(scene.model)
-        display_index = RobotIndex(scene.model, scene.n_robots)
-        axle_height_m = float(scene.spec.body(robot_prefix(0) + ROBOT_BODY).pos[2])
+    video = _VideoObserver(scene, plant, controller, config, out / "video.mp4", dt) if config.video else None
 
     log = TrialLogWriter(out / LOG_NAME, _run_meta(config, scene, controller, user),
                          standard_streams(scene.n_robots))
-    recorder = _TickRecorder(log)
+    recorder = TickRecorder(log)
     recorder.calibration(user)
-    min_distance = float("inf")
-    ended, message = "max_time", ""
-    completion_time = None
-    ticks = 0
-    next_frame_s = 0.0
-    wall_start = time.perf_counter()
+    observers = () if video is None else (video,)
     try:
-        while True:
-            t = plant.time_s
-            poses = plant.poses()
-            centroid, spread, closest = swarm_stats(poses[:, :2])
-            min_distance = min(min_distance, closest)
-            leg = progress.update(centroid)
-            if progress.reached_goal:
-                ended, completion_time = "goal", t
-                break
-            if t >= max_time - 1e-9:
-                break
-            intent = user.intent(t, poses, progress)
-            command = controller.step(poses, intent.thought, intent.eye_command)
-            recorder.tick(t, leg, intent, getattr(user, "last_tick", None), command, poses)
-            if video is not None and t >= next_frame_s - 0.5 * dt:
-                if not isinstance(plant, WheeledPlant):
-                    display_index.set_poses(display.qpos, poses, axle_height_m)
-                    mujoco.mj_kinematics(scene.model, display)
-                    mujoco.mj_camlight(scene.model, display)  # cameras follow the kinematics
-                frame = draw_overlay(renderer.render(display), [
-                    f"t {t:6.1f} s   leg {leg}/4",
-                    f"thought {intent.thought}",
-                    f"command {controller.drift.command or '-'}",
-                ])
-                while t >= next_frame_s - 0.5 * dt:  # slower control rates repeat frames
-                    video.write(frame)
-                    next_frame_s += 1.0 / VIDEO_FPS
-            plant.apply(command)
-            plant.advance(dt)
-            recorder.collisions(plant.drain_collisions())
-            ticks += 1
-            bar.update(progress.fraction(centroid),
-                       f"t={t:6.1f}s leg {leg}/4 spread {spread:4.2f} m")
-    except SimulationUnstable as exc:
-        ended, message = "unstable", str(exc)
-    except KeyboardInterrupt:
-        ended, message = "interrupted", "stopped by the user (Ctrl-C)"
+        outcome = run_loop(plant, controller, user, progress, recorder, dt, max_time, observers, bar)
+    except BaseException as exc:  # a bug: keep what was logged, say so in the log, re-raise
+        log.close(final={"ended": "error", "message": f"{type(exc).__name__}: {exc}"})
+        raise
     finally:
-        wall = time.perf_counter() - wall_start
-        log.close(final={"ended": ended, "completion_time_s": completion_time, "message": message})
         if video is not None:
             video.close()
-            renderer.close()
+    log.close(final={"ended": outcome.ended, "completion_time_s": outcome.completion_time_s,
+                     "message": outcome.message})
+    ended, message, completion_time = outcome.ended, outcome.message, outcome.completion_time_s
+    ticks, wall, poses = outcome.ticks, outcome.wall_time_s, outcome.last_poses
     sim_time = plant.time_s
-    logged = summarize(read_log(out / LOG_NAME))
+    logged_run = read_log(out / LOG_NAME)
+    logged = summarize(logged_run)
     summary = {
         "success": ended == "goal",
         "ended": ended,
@@ -291,7 +238,7 @@ def run_mission(config: RunConfig) -> dict:
         "collisions": dict(plant.collisions),
         "leg_spread_m": logged["leg_spread_m"],
         "legs_reached": progress.leg,
-        "min_distance_m": min_distance,
+        "min_distance_m": least_distance_m(logged_run.ticks["poses"]),
         "final_max_distance_m": float(np.linalg.norm(poses[:, :2] - poses[:, :2].mean(axis=0), axis=1).max()),
         "sim_time_s": sim_time,
         "wall_time_s": wall,
@@ -300,7 +247,7 @@ def run_mission(config: RunConfig) -> dict:
         "physics_timestep_s": config.timestep_s if config.plant == "wheeled" else None,
         "control_ticks": ticks,
         "video": "video.mp4" if video is not None else None,
-        "video_frames": video.frames if video is not None else 0,
+        "video_frames": video.file.frames if video is not None else 0,
     }
     if hasattr(user, "stats"):
         stats = user.stats()
