@@ -3,7 +3,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-BENCHES = ("bench_sim.py", "bench_safety.py", "bench_decoding.py", "bench_mission.py")
+BENCHES = ("bench_sim.py", "bench_safety.py", "bench_decoding.py", "bench_mission.py", "bench_hardware_latency.py")
 
 if __name__ == "__main__":
     here = Path(__file__).resolve().parent

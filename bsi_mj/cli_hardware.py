@@ -1,4 +1,5 @@
-"""Hardware-side sub-commands: ``bsi-mj twin`` (the digital twin of the lab)."""
+"""Hardware-side sub-commands: ``bsi-mj twin`` (the digital twin of the lab) and
+``bsi-mj hardware`` (a trial on the robots, or on the twin)."""
 from __future__ import annotations
 
 import argparse
@@ -6,7 +7,7 @@ from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``twin`` to the top-level parser."""
+    """Add ``twin`` and ``hardware`` to the top-level parser."""
     twin = sub.add_parser("twin", help="run the MuJoCo scene as the lab: NatNet poses over UDP, XBee/serial on a pty")
     twin.add_argument("--map", default="lab", help="lab | campus or a map .xml file")
     twin.add_argument("--robots", type=int, default=3)
@@ -26,6 +27,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     twin.add_argument("--status-every", type=float, default=0.0, metavar="SECONDS")
     twin.set_defaults(handler=_twin)
 
+    hw = sub.add_parser("hardware", help="run the mission on the robots: NatNet poses in, wheel commands out at 30 Hz")
+    hw.add_argument("--config", type=Path, required=True, help="the trial .toml (see hardware/trial_example.toml)")
+    hw.add_argument("--out", type=Path, default=None, help="run folder (default: the config's log_dir)")
+    hw.add_argument("--dry-run", action="store_true", help="open no serial port; print the bytes each tick would send")
+    hw.add_argument("--force", action="store_true", help="overwrite a run already in --out")
+    hw.add_argument("--max-time", type=float, default=None, metavar="S", help="stop after S seconds (default: the map's)")
+    hw.add_argument("--quiet", action="store_true", help="no progress bar or periodic health lines")
+    hw.set_defaults(handler=_hardware)
+
 
 def _twin(args: argparse.Namespace) -> int:
     from bsi_mj.twin import twin_command
@@ -37,3 +47,19 @@ def _twin(args: argparse.Namespace) -> int:
         latency_s=args.latency, loss_rate=args.loss_rate, duration_s=args.duration,
         write_config=args.write_config, status_every_s=args.status_every,
     )
+
+
+def _hardware(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from bsi_mj.hardware_trial import run_hardware
+
+    summary = run_hardware(args.config, args.out, dry_run=args.dry_run, force=args.force,
+                           progress=not args.quiet, max_time_s=args.max_time)
+    keys = ("success", "ended", "completion_time_s", "robots", "excluded_robots", "command_rate_hz", "latency_ms")
+    print(json.dumps({k: summary[k] for k in keys if k in summary}))
+    if summary["ended"] == "link_fault":
+        print(f"bsi-mj: error: {summary.get('message', 'the radio link failed')}", file=sys.stderr)
+        return 1
+    return 0

@@ -17,9 +17,8 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 
-from bsi_mj.mission import RouteProgress
+from bsi_mj.mission import RouteProgress, build_controller
 from bsi_mj.plants import RobotIndex
-from bsi_mj.runner import build_controller
 from bsi_mj.scene import build_scene
 
 CONTROL_RATE_HZ = 30.0
@@ -34,7 +33,7 @@ class SwarmMissionTask(base.Task):
         super().__init__(random=random)
         self.scene = scene
         self.index = RobotIndex(scene.model, scene.n_robots)
-        self.controller = build_controller(scene, safety, CONTROL_RATE_HZ)
+        self.controller = build_controller(scene.map, scene.robot, safety, CONTROL_RATE_HZ)
         self.progress = RouteProgress(scene.map)
         self._fraction = 0.0
         self._touching = np.empty(0, dtype=np.int64)

@@ -115,10 +115,10 @@ def run_loop(plant, controller: SwarmController, user, progress: RouteProgress, 
                 break
             intent = user.intent(t, poses, progress)
             command = controller.step(poses, intent.thought, intent.eye_command)
+            plant.apply(command)  # first: on hardware, logging must not delay the command
             recorder.tick(t, leg, intent, getattr(user, "last_tick", None), command, poses)
             for observer in observers:
                 observer.on_tick(t, leg, intent, command, poses)
-            plant.apply(command)
             plant.advance(period_s)
             recorder.collisions(plant.drain_collisions())
             ticks += 1

@@ -6,12 +6,14 @@ an intent source the same question whichever it is.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
 
 from bsi_mj.maps import N_LEGS, MapSpec
+from controllers.safety import segments_from_boxes
+from controllers.swarm_controller import ControllerConfig, RobotGeometry, SwarmController
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,27 @@ class IntentSource(Protocol):
     name: str
 
     def intent(self, time_s: float, poses: np.ndarray, progress: RouteProgress) -> Intent: ...
+
+
+def build_controller(map_spec: MapSpec, robot: RobotGeometry, safety: bool = True,
+                     control_rate_hz: float = 30.0) -> SwarmController:
+    """The swarm controller a mission uses, simulated or real: the map's gain preset,
+    formation gain, drift speed and walls, the robot's geometry (from its MJCF)."""
+    from bsi_mj.errors import UsageError
+
+    try:
+        config = ControllerConfig(
+            geometry=robot,
+            preset=map_spec.gain_preset,
+            formation_gain=map_spec.formation_gain,
+            drift_speed_m_s=map_spec.drift_speed_m_s,
+            dt_s=1.0 / control_rate_hz,
+        )
+        if not safety:
+            config.safety = replace(config.safety, enabled=False)
+        return SwarmController(config, walls=segments_from_boxes(*map_spec.wall_arrays()))
+    except ValueError as exc:
+        raise UsageError(f"map {map_spec.path}: {exc}") from exc
 
 
 NARROW_LEG = 3

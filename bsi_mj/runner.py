@@ -10,7 +10,7 @@ limit, instability, Ctrl-C) still leaves them readable, and a killed one keeps i
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import mujoco
@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 
 from bsi_mj.errors import UsageError
 from bsi_mj.maps import MAP_NAMES, map_path
-from bsi_mj.mission import RouteProgress, make_user
+from bsi_mj.mission import RouteProgress, build_controller, make_user
 from bsi_mj.loop import TickRecorder, run_loop
 from bsi_mj.plants import RobotIndex, WheeledPlant, make_plant
 from bsi_mj.progress import ProgressBar
@@ -27,8 +27,7 @@ from bsi_mj.report import FIGURES, draw_report
 from bsi_mj.render import VIDEO_FPS, FrameRenderer, VideoFile, draw_overlay
 from bsi_mj.scene import ROBOT_BODY, Scene, build_scene, robot_prefix
 from bsi_mj.trial_log import LOG_NAME, TrialLogWriter, read_log, standard_streams, summarize
-from controllers.safety import segments_from_boxes
-from controllers.swarm_controller import ControllerConfig, SwarmController
+from controllers.swarm_controller import SwarmController
 
 RUN_FILES = ("summary.json", LOG_NAME, "video.mp4", "scene.xml", *FIGURES)
 
@@ -74,24 +73,6 @@ def prepare_output_dir(path: Path, force: bool) -> Path:
     for name in existing:
         (path / name).unlink()
     return path
-
-
-def build_controller(scene: Scene, safety: bool = True, control_rate_hz: float = 30.0) -> SwarmController:
-    """The swarm controller for a scene: map's gain preset and drift, robot's geometry, walls."""
-    m = scene.map
-    try:
-        config = ControllerConfig(
-            geometry=scene.robot,
-            preset=m.gain_preset,
-            formation_gain=m.formation_gain,
-            drift_speed_m_s=m.drift_speed_m_s,
-            dt_s=1.0 / control_rate_hz,
-        )
-        if not safety:
-            config.safety = replace(config.safety, enabled=False)
-        return SwarmController(config, walls=segments_from_boxes(*m.wall_arrays()))
-    except ValueError as exc:
-        raise UsageError(f"map {m.path}: {exc}") from exc
 
 
 def least_distance_m(poses: np.ndarray) -> float:
@@ -186,7 +167,7 @@ def run_mission(config: RunConfig) -> dict:
     """Run one mission and write its outputs; returns the summary (also in summary.json)."""
     _validate(config)
     scene = build_scene(config.map, config.robots, seed=config.seed)
-    controller = build_controller(scene, config.safety, config.control_rate_hz)
+    controller = build_controller(scene.map, scene.robot, config.safety, config.control_rate_hz)
     user = make_user(config.user, scene.map, config.seed, config.person)
     plant = make_plant(config.plant, scene, config.timestep_s)
     out = prepare_output_dir(config.out, config.force)

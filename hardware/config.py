@@ -25,7 +25,7 @@ One TOML file says everything a hardware trial needs::
 
     [intent]
     kind = "scripted"              # scripted (from the map's route) | keyboard | replay
-    # replay_file = "session.npz"  # required for replay
+    # replay_file = "runs/session/trial.h5"  # required for replay: a trial log or run folder
 
     [[robots]]
     name = "r1"                    # optional ("robot1", "robot2", ... by position)

@@ -6,7 +6,7 @@ import pytest
 
 from bsi_mj.cli import main
 from bsi_mj.plants import HolonomicPlant, OnsetCounter, SimulationUnstable, WheeledPlant
-from bsi_mj.runner import build_controller
+from bsi_mj.mission import build_controller
 from bsi_mj.scene import build_scene
 from bsi_mj.trial_log import read_log
 from controllers.swarm_controller import ControlOutput
@@ -67,7 +67,7 @@ def test_both_plants_fit_one_controller():
     for plant_cls in (WheeledPlant, HolonomicPlant):
         scene = build_scene("lab", 3, seed=0)
         plant = plant_cls(scene)
-        controller = build_controller(scene)
+        controller = build_controller(scene.map, scene.robot)
         for _ in range(15):
             plant.apply(controller.step(plant.poses(), "disperse", "right"))
             plant.advance(1 / 30)
