@@ -27,18 +27,12 @@ from bsi_mj.trial_log import TrialLogWriter, code, read_log, standard_streams
 from bsi_mj.twin import DigitalTwin
 from hardware import m3pi
 from hardware.transports import XBeeApiLink
+from waiting import wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 1.0 / 30.0
 
 
-def _wait(predicate, timeout_s: float, step_s: float = 0.0005) -> float | None:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout_s:
-        if predicate():
-            return time.monotonic() - t0
-        time.sleep(step_s)
-    return None
 
 
 @pytest.fixture
@@ -65,7 +59,7 @@ def test_lab_mission_on_the_twin_with_mocap_loss(twin, tmp_path):
     done = threading.Event()
 
     def monitor():
-        if _wait(lambda: _moving(twin) or done.is_set(), 30.0, 0.005) is None or done.is_set():
+        if wait_for(lambda: _moving(twin) or done.is_set(), 30.0, 0.005) is None or done.is_set():
             return
         start = time.monotonic()
         while not done.wait(0.5):
@@ -74,7 +68,7 @@ def test_lab_mission_on_the_twin_with_mocap_loss(twin, tmp_path):
             if "pause_s" not in found and time.monotonic() - start >= 8.0:
                 twin.pause_mocap()
                 t_pause = time.monotonic()
-                found["pause_s"] = _wait(lambda: _stopped(twin), 2.0)
+                found["pause_s"] = wait_for(lambda: _stopped(twin), 2.0)
                 time.sleep(0.4)
                 found["stayed_stopped"] = _stopped(twin)
                 twin.resume_mocap()
@@ -125,7 +119,7 @@ def test_signal_stops_every_robot(twin, tmp_path, signum):
                              "--out", str(tmp_path / "run"), "--quiet"], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert _wait(lambda: _moving(twin) or proc.poll() is not None, 60.0, 0.01) is not None
+        assert wait_for(lambda: _moving(twin) or proc.poll() is not None, 60.0, 0.01) is not None
         assert proc.poll() is None, proc.communicate()
         time.sleep(1.0)
         assert _moving(twin)
@@ -135,7 +129,7 @@ def test_signal_stops_every_robot(twin, tmp_path, signum):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err
-    assert _wait(lambda: _stopped(twin), 0.5) is not None  # the last stop is in the radio's 15 ms
+    assert wait_for(lambda: _stopped(twin), 0.5) is not None  # the last stop is in the radio's 15 ms
     time.sleep(0.1)
     assert _stopped(twin)
     assert json.loads(out.strip().splitlines()[-1])["ended"] == "interrupted"

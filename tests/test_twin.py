@@ -16,16 +16,9 @@ from hardware import m3pi, natnet, xbee
 from hardware.config import load_trial_config
 from hardware.natnet import NatNetClient
 from hardware.transports import SerialTransparentLink, XBeeApiLink
+from waiting import wait_for
 
 
-def _wait(predicate, timeout_s: float = 1.0, step_s: float = 0.0005) -> float | None:
-    """Seconds until predicate() holds, or None on timeout."""
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout_s:
-        if predicate():
-            return time.monotonic() - t0
-        time.sleep(step_s)
-    return None
 
 
 def _quantum(twin: DigitalTwin, robot: int = 0) -> float:
@@ -94,7 +87,7 @@ def test_natnet_frames_at_120hz_match_poses(twin):
     assert sorted(b.id for b in frames[-1].rigid_bodies) == [1, 2, 3]
 
     with _client(twin) as client:
-        assert _wait(lambda: client.stats.frames > 5) is not None
+        assert wait_for(lambda: client.stats.frames > 5) is not None
         f0, t0 = client.stats.frames, time.monotonic()
         time.sleep(1.0)
         rate = (client.stats.frames - f0) / (time.monotonic() - t0)
@@ -113,7 +106,7 @@ def test_z_up_and_pause(tmp_path):
     with DigitalTwin("lab", 2, seed=3, natnet_port=0, up_axis="z", rigid_body_ids=[11, 12],
                      natnet_version="3.1", link="none") as twin:
         with _client(twin, up_axis="z", version=(3, 1)) as client:
-            assert _wait(lambda: client.stats.frames > 3) is not None
+            assert wait_for(lambda: client.stats.frames > 3) is not None
             poses, _ = client.latest_poses([11, 12])
             assert np.abs(poses - twin.poses()).max() < 1e-3
             twin.pause_mocap()
@@ -124,7 +117,7 @@ def test_z_up_and_pause(tmp_path):
             _, ages = client.latest_poses([11, 12])
             assert np.all(ages > 0.18)
             twin.resume_mocap()
-            assert _wait(lambda: client.stats.frames > n + 3) is not None
+            assert wait_for(lambda: client.stats.frames > n + 3) is not None
             assert client.stats.missed_frames >= 20 and client.stats.out_of_order == 0
 
 
@@ -141,7 +134,7 @@ def test_xbee_commands_drive_the_robot(api_mode):
             w = np.array([12.0, 12.0])
             t_send = time.monotonic()
             link.send_wheels(1, w)
-            delay = _wait(lambda: np.allclose(twin.wheel_speeds()[1], w, atol=_quantum(twin, 1)), 0.5)
+            delay = wait_for(lambda: np.allclose(twin.wheel_speeds()[1], w, atol=_quantum(twin, 1)), 0.5)
             assert delay is not None, twin.wheel_speeds()
             assert latency - 0.002 <= delay <= latency + 0.03, delay
             print(f"command latency (API mode {api_mode}): {delay * 1e3:.1f} ms (set {latency * 1e3:.0f} ms)")
@@ -155,14 +148,14 @@ def test_xbee_commands_drive_the_robot(api_mode):
             heading = np.array([np.cos(start[1, 2]), np.sin(start[1, 2])])
             assert (end[1, :2] - start[1, :2]) @ heading > 0.10  # ~0.19 m/s for 1 s
             assert np.abs(end[[0, 2], :2] - start[[0, 2], :2]).max() < 0.002
-            assert _wait(lambda: (link.poll(), link.statuses_ok)[1] == link.health[1].commands_sent, 0.5)
+            assert wait_for(lambda: (link.poll(), link.statuses_ok)[1] == link.health[1].commands_sent, 0.5)
             assert link.totals().tx_status_failures == 0 and link.unknown_frames == 0
             assert twin.stats.commands_received[0] == twin.stats.commands_received[2] == 0
             assert twin.stats.commands_received[1] == link.health[1].commands_sent
             assert 20 <= twin.command_rate_hz()[1] <= 35
             assert twin.stats.bad_frames == 0 and twin.stats.garbage_bytes == 0
             link.send_raw(1, m3pi.signature_request())  # replies come back as 0x90 Receive Packets
-            assert _wait(lambda: link.replies[1] or link.poll() and False, 0.5) is not None
+            assert wait_for(lambda: link.replies[1] or link.poll() and False, 0.5) is not None
             assert link.read_replies(1) == b"3pi1.1"
         finally:
             link.close()
@@ -210,10 +203,10 @@ def test_garbage_and_bad_frames_change_nothing(twin):
         assert [(s.frame_id, s.delivery_status) for s in statuses] == [(9, 0x24)]
         assert twin.stats.unknown_destinations >= 1 and twin.stats.unsupported_frames >= 1
         os.write(fd, xbee.frame(xbee.transmit_request(xbee.BROADCAST64, m3pi.wheel_commands([10, -10], twin.calibrations[0]), 0), True))
-        assert _wait(lambda: np.allclose(twin.wheel_speeds(), [[10, -10]] * 3, atol=_quantum(twin)), 0.5) is not None
+        assert wait_for(lambda: np.allclose(twin.wheel_speeds(), [[10, -10]] * 3, atol=_quantum(twin)), 0.5) is not None
         # the good frame after all that garbage still works
         os.write(fd, good)
-        assert _wait(lambda: np.allclose(twin.wheel_speeds()[0], [30, 30], atol=_quantum(twin)), 0.5) is not None
+        assert wait_for(lambda: np.allclose(twin.wheel_speeds()[0], [30, 30], atol=_quantum(twin)), 0.5) is not None
         statuses = [xbee.parse_transmit_status(f) for f in _read_frames(fd, reader, 1)]
         assert [(s.frame_id, s.ok) for s in statuses] == [(5, True)]
     finally:
@@ -230,7 +223,7 @@ def test_loss_rate_one_drops_everything():
             for _ in range(10):
                 link.send_all(np.full((3, 2), 25.0))
                 time.sleep(1 / 30)
-            assert _wait(lambda: (link.poll(), link.totals().tx_status_failures)[1] == 30, 0.5) is not None
+            assert wait_for(lambda: (link.poll(), link.totals().tx_status_failures)[1] == 30, 0.5) is not None
             assert link.statuses_ok == 0 and "network ACK failure" in link.health[0].last_error
             assert np.abs(twin.wheel_speeds()).max() == 0.0
             assert np.abs(twin.poses()[:, :2] - start[:, :2]).max() < 0.002
@@ -246,7 +239,7 @@ def test_partial_loss_is_seeded():
             try:
                 for k in range(100):
                     os.write(fd, xbee.frame(xbee.transmit_request(twin.addresses64[0], m3pi.stop_command(), k % 255 + 1), True))
-                _wait(lambda: twin.stats.requests == 100, 1.0)
+                wait_for(lambda: twin.stats.requests == 100, 1.0)
             finally:
                 os.close(fd)
             return list(twin.stats.dropped)
@@ -276,7 +269,7 @@ def test_transparent_links():
             assert np.linalg.norm(end[2, :2] - start[2, :2]) < 0.02
             link.send_raw(0, m3pi.battery_request())
             got = bytearray()
-            assert _wait(lambda: got.extend(link.read_replies(0)) or len(got) >= 2, 0.5) is not None
+            assert wait_for(lambda: got.extend(link.read_replies(0)) or len(got) >= 2, 0.5) is not None
             assert m3pi.parse_battery_millivolts(bytes(got)) == 5000
             assert twin.stats.motor_commands[2] == 30 and twin.stats.garbage_bytes == 0
             snap = twin.snapshot()
@@ -334,7 +327,7 @@ def test_multicast_stream():
         except OSError as exc:  # pragma: no cover - depends on the machine's network
             pytest.skip(f"no multicast here: {exc}")
         with client:
-            got = _wait(lambda: client.stats.frames >= 10, 1.0)
+            got = wait_for(lambda: client.stats.frames >= 10, 1.0)
             if got is None and twin.stats.send_errors:  # pragma: no cover
                 pytest.skip("no multicast route on this machine")
             assert got is not None
