@@ -108,9 +108,6 @@ def _person_params(args: argparse.Namespace):
 def _run(args: argparse.Namespace) -> int:
     from bsi_mj.runner import RunConfig, run_mission
 
-    for name, value in (("--timestep", args.timestep), ("--control-rate", args.control_rate)):
-        if not value > 0:
-            raise UsageError(f"{name} must be positive (got {value})")
     person = _person_params(args)
     config = RunConfig(
         map=args.map, robots=args.robots, user=args.user, plant=args.plant, seed=args.seed,

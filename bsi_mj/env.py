@@ -18,7 +18,7 @@ from dm_control.suite import base
 from dm_env import specs
 
 from bsi_mj.mission import RouteProgress, build_controller
-from bsi_mj.plants import RobotIndex
+from bsi_mj.plants import OnsetCounter, RobotIndex
 from bsi_mj.scene import build_scene
 
 CONTROL_RATE_HZ = 30.0
@@ -36,7 +36,7 @@ class SwarmMissionTask(base.Task):
         self.controller = build_controller(scene.map, scene.robot, safety, CONTROL_RATE_HZ)
         self.progress = RouteProgress(scene.map)
         self._fraction = 0.0
-        self._touching = np.empty(0, dtype=np.int64)
+        self._robot_pairs = OnsetCounter()
         self._new_collisions = 0
         self._axle_height_m = float(scene.spec.body("r000_m3pi").pos[2])
 
@@ -45,7 +45,7 @@ class SwarmMissionTask(base.Task):
         with physics.reset_context():
             self.index.set_poses(physics.data.qpos, self.scene.initial_poses, self._axle_height_m)
         self._fraction = 0.0
-        self._touching = np.empty(0, dtype=np.int64)
+        self._robot_pairs = OnsetCounter()
 
     def action_spec(self, physics):
         a_max = 1.0
@@ -63,13 +63,8 @@ class SwarmMissionTask(base.Task):
 
     def after_step(self, physics) -> None:
         raw = physics.data.ptr  # the mujoco.MjData under dm_control's wrapper
-        geoms = raw.contact.geom[: raw.ncon]
-        robot = self.index.geom_robot[geoms]
-        both = robot.min(axis=1) >= 0
-        pairs = np.sort(robot[both], axis=1)
-        keys = np.unique(pairs[:, 0] * self.scene.n_robots + pairs[:, 1])
-        self._new_collisions = int(np.count_nonzero(~np.isin(keys, self._touching)))
-        self._touching = keys
+        robot_keys, _ = self.index.contact_pair_keys(raw.contact.geom[: raw.ncon])
+        self._new_collisions = self._robot_pairs.update(robot_keys)
 
     def get_observation(self, physics):
         poses = self.poses(physics)

@@ -52,7 +52,7 @@ import termios
 import threading
 import time
 import tty
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Sequence, TextIO
 
@@ -595,14 +595,14 @@ def run_hardware(config_path: str | Path, out_dir: str | Path | None = None, dry
     ``out_dir``: the run folder (default: the config's ``log_dir``). ``max_time_s``:
     default the map's mission time. ``out``/``err``: where dry-run commands and
     messages/health go (stdout/stderr)."""
-    from bsi_mj.loop import TickRecorder, run_loop
+    from bsi_mj.loop import TickRecorder, controller_meta, mission_summary, run_loop
     from bsi_mj.maps import load_map
     from bsi_mj.progress import ProgressBar
     from bsi_mj.report import draw_report
     from bsi_mj.mission import build_controller
-    from bsi_mj.runner import _jsonable, least_distance_m, prepare_output_dir
+    from bsi_mj.runner import prepare_output_dir
     from bsi_mj.scene import ROBOT_MODEL
-    from bsi_mj.trial_log import LOG_NAME, TrialLogWriter, read_log, standard_streams, summarize
+    from bsi_mj.trial_log import LOG_NAME, TrialLogWriter, json_default, read_log, standard_streams
     from controllers.robot_spec import read_robot_geometry
     from hardware.config import ConfigError, load_trial_config
 
@@ -667,12 +667,10 @@ def run_hardware(config_path: str | Path, out_dir: str | Path | None = None, dry
         plant = HardwarePlant(client, link, cfg.rigid_body_ids, bounds_m=map_spec.bounds_m, period_s=period,
                               stale_pose_s=cfg.stale_pose_s, limits_rad_s=wheel_limits_rad_s(calibrations),
                               active=active, names=names, on_message=message)
-        cc = controller.config
         meta = {
             "map": cfg.map, "robots": plant.n_robots, "plant": PLANT_NAME, "user": user.name, "seed": 0,
             "safety": True, "control_rate_hz": cfg.control_rate_hz, "physics_timestep_s": None,
-            "gain_preset": cc.preset, "formation_gain": cc.formation_gain, "drift_speed_m_s": cc.drift_speed_m_s,
-            "max_speed_m_s": cc.max_speed_m_s, "offset_m": cc.offset_m, "robot": asdict(geometry),
+            **controller_meta(controller, geometry),
             "hardware": {"config": str(cfg.path), "dry_run": bool(dry_run), "link": cfg.link.kind,
                          "natnet": {"mode": cfg.natnet.mode, "data_port": cfg.natnet.data_port,
                                     "version": ".".join(map(str, cfg.natnet.version))},
@@ -712,12 +710,8 @@ def run_hardware(config_path: str | Path, out_dir: str | Path | None = None, dry
     log.close(final={"ended": ended, "completion_time_s": outcome.completion_time_s, "message": outcome.message})
     health = plant.health()
     logged_run = read_log(run_dir / LOG_NAME)
-    logged = summarize(logged_run)
-    poses = outcome.last_poses
     summary = {
-        "success": outcome.ended == "goal",
-        "ended": ended,
-        "completion_time_s": outcome.completion_time_s,
+        **mission_summary(outcome, ended, route, logged_run),
         "map": map_spec.name,
         "robots": plant.n_robots,
         "robots_configured": cfg.n_robots,
@@ -726,20 +720,12 @@ def run_hardware(config_path: str | Path, out_dir: str | Path | None = None, dry
         "user": user.name,
         "dry_run": bool(dry_run),
         "collisions": None,  # not sensed on real robots
-        "leg_spread_m": logged["leg_spread_m"],
-        "legs_reached": route.leg,
-        "min_distance_m": least_distance_m(logged_run.ticks["poses"]),
-        "final_max_distance_m": float(np.linalg.norm(poses[:, :2] - poses[:, :2].mean(axis=0), axis=1).max()),
-        "wall_time_s": outcome.wall_time_s,
         "control_rate_hz": cfg.control_rate_hz,
-        "control_ticks": outcome.ticks,
         "command_rate_hz": health["loop"]["command_rate_hz"],
         "latency_ms": health["latency_ms"],
         "health": health,
     }
-    if outcome.message:
-        summary["message"] = outcome.message
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable) + "\n")
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
     figures = draw_report(logged_run, map_spec, run_dir)
     for line in health_lines(health):
         print(f"bsi-mj hardware: {line}", file=err, flush=True)

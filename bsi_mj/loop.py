@@ -9,15 +9,17 @@ simulated and real runs leave the same log.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Protocol
 
 import numpy as np
 
 from bsi_mj.mission import Intent, RouteProgress
 from bsi_mj.progress import ProgressBar
-from bsi_mj.trial_log import TrialLogWriter, code
-from controllers.swarm_controller import ControlOutput, SwarmController
+from bsi_mj.trial_log import TrialLog, TrialLogWriter, code, summarize
+from scipy.spatial import cKDTree
+
+from controllers.swarm_controller import ControlOutput, RobotGeometry, SwarmController
 
 
 class PlantFault(RuntimeError):
@@ -129,3 +131,41 @@ def run_loop(plant, controller: SwarmController, user, progress: RouteProgress, 
     except KeyboardInterrupt:
         ended, message = "interrupted", "stopped by the user (Ctrl-C)"
     return LoopOutcome(ended, message, completion_time, ticks, time.perf_counter() - wall_start, poses)
+
+
+def controller_meta(controller: SwarmController, robot: RobotGeometry) -> dict:
+    """The controller settings a trial log records (simulated and real runs alike)."""
+    cfg = controller.config
+    return {"gain_preset": cfg.preset, "formation_gain": cfg.formation_gain,
+            "drift_speed_m_s": cfg.drift_speed_m_s, "max_speed_m_s": cfg.max_speed_m_s,
+            "offset_m": cfg.offset_m, "robot": asdict(robot)}
+
+
+def least_distance_m(poses: np.ndarray) -> float:
+    """Least centre-to-centre distance between two robots over logged poses (T, M, 3)."""
+    if poses.shape[0] == 0 or poses.shape[1] < 2:
+        return float("inf")
+    least = np.inf
+    for frame in np.asarray(poses[:, :, :2], dtype=np.float64):
+        nearest, _ = cKDTree(frame).query(frame, k=2)
+        least = min(least, float(nearest[:, 1].min()))
+    return least
+
+
+def mission_summary(outcome: LoopOutcome, ended: str, progress: RouteProgress, log: TrialLog) -> dict:
+    """The summary fields every mission run has, from its loop outcome and its log."""
+    poses = outcome.last_poses
+    summary = {
+        "success": outcome.ended == "goal",
+        "ended": ended,
+        "completion_time_s": outcome.completion_time_s,
+        "leg_spread_m": summarize(log)["leg_spread_m"],
+        "legs_reached": progress.leg,
+        "min_distance_m": least_distance_m(log.ticks["poses"]),
+        "final_max_distance_m": float(np.linalg.norm(poses[:, :2] - poses[:, :2].mean(axis=0), axis=1).max()),
+        "wall_time_s": outcome.wall_time_s,
+        "control_ticks": outcome.ticks,
+    }
+    if outcome.message:
+        summary["message"] = outcome.message
+    return summary

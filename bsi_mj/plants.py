@@ -117,6 +117,19 @@ class RobotIndex:
         self.n_walls = len(wall_ids)
         self.body_ids = np.array([model.body(robot_prefix(i) + ROBOT_BODY).id for i in range(n_robots)])
 
+    def contact_pair_keys(self, geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Keys of the robot-robot (i * M + j, i < j) and robot-wall (robot * K + wall) pairs
+        among contacts given as geom id pairs (n, 2)."""
+        if not self.geom_is_chassis[geoms].any():  # contacts with a chassis are rare
+            return _NO_KEYS, _NO_KEYS
+        robot = self.geom_robot[geoms]
+        touches = robot.max(axis=1) >= 0
+        robot, wall = robot[touches], self.geom_wall[geoms[touches]]
+        pairs = np.sort(robot[robot.min(axis=1) >= 0], axis=1)
+        rw = ((robot >= 0) & (wall[:, ::-1] >= 0)).any(axis=1)
+        return (pairs[:, 0] * self.n_robots + pairs[:, 1],
+                robot[rw].max(axis=1) * max(self.n_walls, 1) + wall[rw].max(axis=1))
+
     def poses_from_qpos(self, qpos: np.ndarray) -> np.ndarray:
         q = qpos[self.qpos_index]
         return np.column_stack([q[:, 0], q[:, 1], yaw_from_quat(q[:, 3:7])])
@@ -171,22 +184,10 @@ class WheeledPlant:
         self.data.ctrl[self.index.actuator_index] = wheels
 
     def _count_contacts(self) -> None:
-        geoms = self.data.contact.geom[: self.data.ncon]
-        if not self.index.geom_is_chassis[geoms].any():  # contacts with a chassis are rare
-            if self._robot_pairs.touching or self._wall_pairs.touching:
-                self._robot_pairs.update(_NO_KEYS)
-                self._wall_pairs.update(_NO_KEYS)
-            return
-        robot = self.index.geom_robot[geoms]
-        touches = robot.max(axis=1) >= 0
-        robot, wall = robot[touches], self.index.geom_wall[geoms[touches]]
-        both = robot.min(axis=1) >= 0
-        pairs = np.sort(robot[both], axis=1)
-        self._robot_pairs.update(pairs[:, 0] * self.n_robots + pairs[:, 1])
-        rw = ((robot >= 0) & (wall[:, ::-1] >= 0)).any(axis=1)
-        r = robot[rw].max(axis=1)
-        w = wall[rw].max(axis=1)
-        self._wall_pairs.update(r * max(self.index.n_walls, 1) + w)
+        robot_keys, wall_keys = self.index.contact_pair_keys(self.data.contact.geom[: self.data.ncon])
+        if robot_keys.size or wall_keys.size or self._robot_pairs.touching or self._wall_pairs.touching:
+            self._robot_pairs.update(robot_keys)
+            self._wall_pairs.update(wall_keys)
 
     def _bad_state_warnings(self) -> int:
         """MuJoCo's count of bad qpos/qvel/qacc events (it resets the state silently on them)."""

@@ -10,21 +10,8 @@ from bsi_mj.plants import RobotIndex
 from bsi_mj.progress import ProgressBar
 from bsi_mj.render import VIDEO_FPS, FrameRenderer, VideoFile, draw_overlay
 from bsi_mj.scene import ROBOT_BODY, build_scene, robot_prefix
-from bsi_mj.trial_log import LOG_NAME, LogError, read_log
-
-
-def _label(codes: list[str], value: int) -> str:
-    return codes[value] if 0 <= value < len(codes) else "-"
-
-
-def drift_command(drift_m_s) -> str:
-    """The eye command a latched drift (vx, vy) stands for ('-' when there is none)."""
-    vx, vy = float(drift_m_s[0]), float(drift_m_s[1])
-    if abs(vx) < 1e-9 and abs(vy) < 1e-9:
-        return "-"
-    if abs(vx) >= abs(vy):
-        return "right" if vx > 0 else "left"
-    return "forward" if vy > 0 else "backward"
+from bsi_mj.trial_log import LOG_NAME, LogError, names, read_log
+from controllers.gains import command_for_drift
 
 
 def render_run(run_dir: Path, camera: str, out: Path, force: bool = False, progress: bool = True,
@@ -46,7 +33,6 @@ def render_run(run_dir: Path, camera: str, out: Path, force: bool = False, progr
     data = mujoco.MjData(scene.model)
     axle_height_m = float(scene.spec.body(robot_prefix(0) + ROBOT_BODY).pos[2])
     renderer = FrameRenderer(scene.model, camera, *size)
-    thoughts = list(log.codes["thoughts"])
     times = ticks["time_s"]
     out.parent.mkdir(parents=True, exist_ok=True)
     video = VideoFile(out, *size)
@@ -62,8 +48,8 @@ def render_run(run_dir: Path, camera: str, out: Path, force: bool = False, progr
             mujoco.mj_camlight(scene.model, data)
             frame = draw_overlay(renderer.render(data), [
                 f"t {t:6.1f} s   leg {int(ticks['leg'][k])}/4",
-                f"thought {_label(thoughts, int(ticks['thought_decoded'][k]))}",
-                f"command {drift_command(ticks['drift_m_s'][k])}",
+                f"thought {names('thoughts', ticks['thought_decoded'][k:k + 1])[0] or '-'}",
+                f"command {command_for_drift(ticks['drift_m_s'][k]) or '-'}",
             ])
             while t >= next_frame_s - 0.5 * period:
                 video.write(frame)

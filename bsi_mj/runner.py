@@ -15,18 +15,17 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from scipy.spatial import cKDTree
 
 from bsi_mj.errors import UsageError
 from bsi_mj.maps import MAP_NAMES, map_path
 from bsi_mj.mission import RouteProgress, build_controller, make_user
-from bsi_mj.loop import TickRecorder, run_loop
+from bsi_mj.loop import TickRecorder, controller_meta, mission_summary, run_loop
 from bsi_mj.plants import RobotIndex, WheeledPlant, make_plant
 from bsi_mj.progress import ProgressBar
 from bsi_mj.report import FIGURES, draw_report
 from bsi_mj.render import VIDEO_FPS, FrameRenderer, VideoFile, draw_overlay
 from bsi_mj.scene import ROBOT_BODY, Scene, build_scene, robot_prefix
-from bsi_mj.trial_log import LOG_NAME, TrialLogWriter, read_log, standard_streams, summarize
+from bsi_mj.trial_log import LOG_NAME, TrialLogWriter, json_default, read_log, standard_streams, summarize
 from controllers.swarm_controller import SwarmController
 
 RUN_FILES = ("summary.json", LOG_NAME, "video.mp4", "scene.xml", *FIGURES)
@@ -75,17 +74,6 @@ def prepare_output_dir(path: Path, force: bool) -> Path:
     return path
 
 
-def least_distance_m(poses: np.ndarray) -> float:
-    """Least centre-to-centre distance between two robots over logged poses (T, M, 3)."""
-    if poses.shape[0] == 0 or poses.shape[1] < 2:
-        return float("inf")
-    least = np.inf
-    for frame in np.asarray(poses[:, :, :2], dtype=np.float64):
-        nearest, _ = cKDTree(frame).query(frame, k=2)
-        least = min(least, float(nearest[:, 1].min()))
-    return least
-
-
 def _validate(config: RunConfig) -> None:
     """Reject bad options before anything is built or written."""
     from bsi_mj.mission import USERS
@@ -107,7 +95,6 @@ def _validate(config: RunConfig) -> None:
 
 def _run_meta(config: RunConfig, scene: Scene, controller: SwarmController, user) -> dict:
     """What the log records about the run's settings (read back by report and render)."""
-    cfg = controller.config
     meta = {
         # a map name where it is a shipped map, else the file's path: what load_map reads back
         "map": scene.map.name if scene.map.name in MAP_NAMES and map_path(scene.map.name) == scene.map.path
@@ -116,9 +103,7 @@ def _run_meta(config: RunConfig, scene: Scene, controller: SwarmController, user
         "plant": config.plant, "user": user.name, "seed": config.seed, "safety": config.safety,
         "control_rate_hz": config.control_rate_hz,
         "physics_timestep_s": config.timestep_s if config.plant == "wheeled" else None,
-        "gain_preset": cfg.preset, "formation_gain": cfg.formation_gain,
-        "drift_speed_m_s": cfg.drift_speed_m_s, "max_speed_m_s": cfg.max_speed_m_s,
-        "offset_m": cfg.offset_m, "robot": asdict(scene.robot),
+        **controller_meta(controller, scene.robot),
     }
     params = getattr(user, "params", None)
     if params is not None:
@@ -201,15 +186,10 @@ def run_mission(config: RunConfig) -> dict:
             video.close()
     log.close(final={"ended": outcome.ended, "completion_time_s": outcome.completion_time_s,
                      "message": outcome.message})
-    ended, message, completion_time = outcome.ended, outcome.message, outcome.completion_time_s
-    ticks, wall, poses = outcome.ticks, outcome.wall_time_s, outcome.last_poses
     sim_time = plant.time_s
     logged_run = read_log(out / LOG_NAME)
-    logged = summarize(logged_run)
     summary = {
-        "success": ended == "goal",
-        "ended": ended,
-        "completion_time_s": completion_time,
+        **mission_summary(outcome, outcome.ended, progress, logged_run),
         "map": scene.map.name,
         "robots": config.robots,
         "plant": config.plant,
@@ -217,22 +197,16 @@ def run_mission(config: RunConfig) -> dict:
         "seed": config.seed,
         "safety": config.safety,
         "collisions": dict(plant.collisions),
-        "leg_spread_m": logged["leg_spread_m"],
-        "legs_reached": progress.leg,
-        "min_distance_m": least_distance_m(logged_run.ticks["poses"]),
-        "final_max_distance_m": float(np.linalg.norm(poses[:, :2] - poses[:, :2].mean(axis=0), axis=1).max()),
         "sim_time_s": sim_time,
-        "wall_time_s": wall,
-        "realtime_factor": sim_time / wall if wall > 0 else None,
+        "realtime_factor": sim_time / outcome.wall_time_s if outcome.wall_time_s > 0 else None,
         "control_rate_hz": config.control_rate_hz,
         "physics_timestep_s": config.timestep_s if config.plant == "wheeled" else None,
-        "control_ticks": ticks,
         "video": "video.mp4" if video is not None else None,
         "video_frames": video.file.frames if video is not None else 0,
     }
     if hasattr(user, "stats"):
         stats = user.stats()
-        summary["thought_accuracy"] = logged["thought_accuracy"]
+        summary["thought_accuracy"] = summarize(logged_run)["thought_accuracy"]
         for key in ("eye_precision", "eye_recall", "eye_f1", "commands_issued", "commands_decoded",
                     "unintended_movements", "blinks", "blink_false_commands"):
             summary[key] = stats.get(key)
@@ -243,19 +217,11 @@ def run_mission(config: RunConfig) -> dict:
                                   "log_likelihood": calibration.log_likelihood,
                                   "assignment": list(calibration.state_thoughts),
                                   "assignment_score": calibration.match_score}
-    if message:
-        summary["message"] = message
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable) + "\n")
-    figures = draw_report(read_log(out / LOG_NAME), scene.map, out) if config.report else []
-    outcome = {"goal": f"reached the goal in {completion_time:.1f} s" if completion_time is not None else "",
-               "max_time": f"stopped at the time limit ({max_time:.0f} s) on leg {progress.leg}/4",
-               "unstable": message, "interrupted": message}[ended]
-    bar.finish(f"{outcome}; {sim_time / max(wall, 1e-9):.1f}x real time; summary in {out / 'summary.json'}"
-               + (f", {len(figures)} figures" if figures else ""))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
+    figures = draw_report(logged_run, scene.map, out) if config.report else []
+    done = {"goal": f"reached the goal in {outcome.completion_time_s or 0:.1f} s",
+            "max_time": f"stopped at the time limit ({max_time:.0f} s) on leg {progress.leg}/4",
+            "unstable": outcome.message, "interrupted": outcome.message}[outcome.ended]
+    bar.finish(f"{done}; {sim_time / max(outcome.wall_time_s, 1e-9):.1f}x real time; summary in "
+               f"{out / 'summary.json'}" + (f", {len(figures)} figures" if figures else ""))
     return summary
-
-
-def _jsonable(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -157,7 +157,7 @@ class TrialLogWriter:
         f = self._file
         f.attrs["format"] = FORMAT
         f.attrs["version"] = VERSION
-        f.attrs["meta"] = json.dumps(dict(meta), default=_json_default)
+        f.attrs["meta"] = json.dumps(dict(meta), default=json_default)
         f.attrs["codes"] = json.dumps({k: list(v) for k, v in CODES.items()})
         self._datasets: dict[str, dict[str, object]] = {}
         self._buffers: dict[str, _StreamBuffer] = {}
@@ -261,7 +261,7 @@ class TrialLogWriter:
         import h5py
 
         with h5py.File(self.path, "r+", libver=_LIBVER) as f:
-            f.attrs["final"] = json.dumps(dict(final or {}), default=_json_default)
+            f.attrs["final"] = json.dumps(dict(final or {}), default=json_default)
 
     def __enter__(self) -> TrialLogWriter:
         return self
@@ -280,14 +280,15 @@ def _write_rows(ds, start: int, rows: np.ndarray) -> None:
     ds.id.write(h5py.h5s.create_simple(rows.shape), file_space, np.ascontiguousarray(rows))
 
 
-def _json_default(value):
+def json_default(value):
+    """JSON for numpy scalars and arrays and paths (meta, summaries)."""
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, Path):
         return str(value)
-    raise TypeError(f"cannot store {type(value).__name__} in the log's meta")
+    raise TypeError(f"cannot store {type(value).__name__} as JSON")
 
 
 # -- reading ---------------------------------------------------------------------------------------

@@ -21,6 +21,7 @@ __all__ = [
     "PRESETS",
     "get_preset",
     "DriftLatch",
+    "command_for_drift",
 ]
 
 THOUGHTS = ("aggregate", "disperse")
@@ -114,6 +115,14 @@ def get_preset(name: str) -> GainPreset:
         return PRESETS[name]
     except (KeyError, TypeError):
         raise ValueError(f"unknown gain preset {name!r}; valid presets: {', '.join(PRESETS)}") from None
+
+
+def command_for_drift(drift_m_s) -> str | None:
+    """The eye command whose drift a latched drift (vx, vy) in m/s stands for (None: no drift)."""
+    v = np.asarray(drift_m_s, dtype=float).reshape(2)
+    if not np.any(np.abs(v) > 1e-9):
+        return None
+    return max(_DRIFT_DIRECTIONS, key=lambda command: float(np.dot(_DRIFT_DIRECTIONS[command], v)))
 
 
 class DriftLatch:

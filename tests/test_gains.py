@@ -81,3 +81,12 @@ def test_drift_latch_returns_copies_and_rejects_unknown():
     assert latch.command == "forward"  # a rejected command leaves the latch alone
     with pytest.raises(ValueError):
         DriftLatch(-1.0)
+
+
+def test_command_for_drift_inverts_the_latch():
+    from controllers.gains import command_for_drift
+
+    latch = DriftLatch(0.3)
+    assert command_for_drift(latch.drift_m_s()) is None
+    for command in EYE_COMMANDS:
+        assert command_for_drift(latch.update(command)) == command
